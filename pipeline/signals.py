@@ -787,13 +787,16 @@ def residual_analysis(
     ``max_run_s``: R(f) is an average over time, which a minute of walking already estimates
     closely, and a 10-min trial then costs a minute's analysis.
 
-    The cutoff needs R(f) on the fit band and, for each column, from f_min up to the first
-    candidate at or below its noise line. The line is fitted to every
+    The cutoff needs R(f) on the fit band and, for each column, at its first candidate at or
+    below its noise line and at the candidate before it. The line is fitted to every
     :data:`FIT_BAND_STRIDE`-th candidate of the band, f_max included (0.7 Hz apart at
     100 Hz: a straight line needs no finer sampling, and the band holds half of all
-    candidates); the candidates between the last column's crossing and f_max that neither
-    needs are not filtered (NaN in ``residual``) unless ``every_candidate`` is set, which
-    changes no result.
+    candidates). R(f) falls as the cutoff rises (the double-pass Butterworth's |H|² grows
+    with f_c at every frequency, so it removes less of every component), so each column's
+    first candidate below the line is found by bisection between the filtered candidates
+    that bracket it: about log₂ 200 ≈ 8 filterings per column, shared between columns,
+    instead of one per candidate. The others are not filtered (NaN in ``residual``) unless
+    ``every_candidate`` is set, which changes no result (tests/test_signals.py).
 
     What the crossing means: at R(f_c) = σ the power of the signal removed equals the noise
     power passed (Winter 2009, §3.4.4). With order 2 the filter still takes a few per cent
@@ -855,8 +858,8 @@ def residual_analysis(
         with np.errstate(invalid="ignore", divide="ignore"):
             return np.where(counts > 0, np.sqrt(squares[rows] / counts), np.nan)
 
-    # The noise line needs R(f) over the fit band; a column's crossing needs R(f) from f_min up
-    # to its first candidate at or below the line, and nothing between that and the band.
+    # The noise line needs R(f) over the fit band; a column's crossing needs R(f) at its first
+    # candidate at or below the line and at the candidate before it, found by bisection.
     band = np.nonzero(freqs >= fit_from)[0]
     tail = np.zeros(freqs.size, dtype=bool)
     tail[band[(band[-1] - band) % FIT_BAND_STRIDE == 0]] = True  # f_max and every 4th below it
@@ -868,14 +871,24 @@ def residual_analysis(
     for col in analysed:
         noise[col] = np.polyfit(freqs[tail], in_band[:, col], 1)[1]
     computed = tail.copy()
-    undecided = set(analysed.tolist())
-    for i in np.nonzero(~tail)[0]:
-        if not (undecided or every_candidate):
-            break
-        filter_candidate(i)
-        computed[i] = True
-        r = rms(i)
-        undecided -= {col for col in undecided if r[col] <= noise[col]}
+
+    def first_below(col: int) -> int | None:
+        """The first filtered candidate whose R(f) is at or below the column's noise line."""
+        hits = np.flatnonzero(computed & (np.sqrt(squares[:, col] / counts[col]) <= noise[col]))
+        return int(hits[0]) if hits.size else None
+
+    for col in analysed:
+        j = first_below(col)
+        while j is not None and j > 0 and not computed[j - 1]:
+            above = np.flatnonzero(computed[:j])
+            i = ((above[-1] if above.size else -1) + j) // 2
+            filter_candidate(i)
+            computed[i] = True
+            j = first_below(col)
+    if every_candidate:
+        for i in np.nonzero(~computed)[0]:
+            filter_candidate(i)
+        computed[:] = True
     squares[~computed] = np.nan
     residual = rms(slice(None))
     # the noise band's spectral fall, from run-length weighted PSDs of the lower and upper half
