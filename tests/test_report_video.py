@@ -59,21 +59,29 @@ def decode(path):
 def test_stick_video_decodes_to_the_documented_frames(sim, tmp_path):
     path = tmp_path / "stick.mp4"
     assert sim.trial.point_rate_hz == 100.0
-    expected = (sim.trial.n_frames + 1) // 2  # every 2nd frame of 100 Hz, at 50 fps
+    expected = (sim.trial.n_frames + 3) // 4  # every 4th frame of 100 Hz, at 25 fps
     assert write_stick_video(path, sim) == expected
     frames = decode(path)
     assert len(frames) == expected
     assert frames[0].shape == (STICK_SIZE_PX[1], STICK_SIZE_PX[0], 3)
     capture = cv2.VideoCapture(str(path))
-    assert capture.get(cv2.CAP_PROP_FPS) == pytest.approx(50.0)
+    assert capture.get(cv2.CAP_PROP_FPS) == pytest.approx(25.0)
     capture.release()
     # the figure moves: frames differ, and the picture is not blank
-    assert np.mean(np.abs(frames[25].astype(int) - frames[40].astype(int))) > 0.5
-    assert (frames[25] < 128).any()
+    assert np.mean(np.abs(frames[12].astype(int) - frames[20].astype(int))) > 0.5
+    assert (frames[12] < 128).any()
 
 
 @pytest.mark.parametrize(
-    "rate, n, step, fps", [(50, 7, 1, 50), (60, 7, 2, 30), (100, 7, 2, 50), (120, 7, 3, 40)]
+    "rate, n, step, fps",
+    [
+        (25, 7, 1, 25),
+        (30, 7, 1, 30),
+        (50, 7, 2, 25),
+        (60, 7, 2, 30),
+        (100, 7, 4, 25),
+        (120, 7, 4, 30),
+    ],
 )
 def test_stick_subsample_keeps_real_time(rate, n, step, fps):
     frames, got_fps = stick_frame_indices(n, rate)

@@ -4,9 +4,11 @@
 from the subject's right (walking direction to the right of the picture), with the measured GRF
 drawn as arrows at the COP, 1 m per body weight (per 1000 N without a body mass, as in the Rerun
 recording). The camera pans with the mid-hip; floor marks every 0.5 m show the progression.
-It plays in real time with every trial frame up to 50 Hz; above that it keeps every k-th frame,
-k = ⌈rate / 50⌉ (a 100 Hz trial gives frames 0, 2, 4, … at 50 fps; :func:`stick_frame_indices`),
-because encoding is the slow part (about 2 ms per 640 × 480 frame here). The codec is OpenCV's
+It plays in real time with every trial frame up to 30 Hz; above that it keeps every k-th frame,
+k = ⌈rate / 30⌉ (a 100 Hz trial gives frames 0, 4, 8, … at 25 fps, a 60 or 120 Hz trial 30 fps;
+:func:`stick_frame_indices`): the frame rates of clinical video, and encoding is the slow part
+(about 2 ms per 640 × 480 frame here, 85 % of the video's time: half a second at 50 fps for
+a 10-s trial). The codec is OpenCV's
 ``mp4v`` (MPEG-4 Part 2), which this OpenCV build both writes and reads.
 
 A trial's own video (``<stem>.mp4`` or ``<stem>.avi`` beside the trial, DESIGN §2) is taken to
@@ -32,7 +34,7 @@ VIDEO_SUFFIXES = (".mp4", ".avi")
 STICK_SIZE_PX = (640, 480)  # width, height
 VIEW_HEIGHT_M = 2.2  # metres of the sagittal plane shown vertically (floor at 10 % height)
 FLOOR_MARK_M = 0.5
-MAX_STICK_FPS = 50.0
+MAX_STICK_FPS = 30.0
 #: BGR colours (OpenCV order): right green, left red, HAT blue, GRF dark grey.
 BGR = {"r": (60, 170, 40), "l": (50, 50, 210), "hat": (200, 110, 70), "floor": (120, 120, 120)}
 BGR |= {"grf_r": (20, 90, 10), "grf_l": (20, 20, 120)}  # darker arrows over the legs
