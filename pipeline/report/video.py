@@ -7,9 +7,9 @@ recording). The camera pans with the mid-hip; floor marks every 0.5 m show the p
 It plays in real time with every trial frame up to 30 Hz; above that it keeps every k-th frame,
 k = ⌈rate / 30⌉ (a 100 Hz trial gives frames 0, 4, 8, … at 25 fps, a 60 or 120 Hz trial 30 fps;
 :func:`stick_frame_indices`): the frame rates of clinical video, and encoding is the slow part
-(about 2 ms per 640 × 480 frame here, 85 % of the video's time: half a second at 50 fps for
-a 10-s trial). The codec is OpenCV's
-``mp4v`` (MPEG-4 Part 2), which this OpenCV build both writes and reads.
+(about 2.4 ms per 640 × 480 frame here, 85 % of the video's time: 1.2 s CPU for a 10-s trial at
+50 fps). The codec is OpenCV's ``mp4v`` (MPEG-4 Part 2), which this OpenCV build both writes
+and reads.
 
 A trial's own video (``<stem>.mp4`` or ``<stem>.avi`` beside the trial, DESIGN §2) is taken to
 start with the trial's first frame: video frame k is placed at t₀ + k / fps, with fps from the
