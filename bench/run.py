@@ -345,12 +345,16 @@ def startup_lines(trial: Path, repeats: int) -> list[str]:
 
 
 def batch_lines(source: Path, counts: list[int], n_jobs: int) -> list[str]:
-    """Throughput of batches of copies of one simulated 10-s trial, cold stage cache."""
+    """Throughput of batches of copies of one simulated 10-s trial, cold stage cache: CSV only,
+    every output but the video, and every output (the default ``[report] outputs``)."""
     lines = [
         "| trials | jobs | outputs | wall (s) | s per trial per core | peak RSS batch process "
         "(MiB) | peak RSS largest worker (MiB) | exit |",
         "|---:|---:|---|---:|---:|---:|---:|---|",
     ]
+    from pipeline.config import load_config
+
+    every = load_config()["report"]["outputs"]
     for n in counts:
         session = WORK / f"batch_{n}" / "sim"
         if not session.exists():
@@ -358,7 +362,7 @@ def batch_lines(source: Path, counts: list[int], n_jobs: int) -> list[str]:
             shutil.copy(source.parent / "walk_static.c3d", session / "walk_static.c3d")
             for k in range(n - 1):
                 shutil.copy(source, session / f"walk{k:04d}.c3d")
-        for outputs in ("csv", "csv,html,rrd,opensim"):
+        for outputs in ("csv", "csv,html,rrd,opensim", ",".join(every)):
             out = WORK / f"batch_{n}_out"
             shutil.rmtree(out, ignore_errors=True)
             command = [*GAIT, "run", str(session), "--out", str(out), "--jobs", str(n_jobs)]
