@@ -28,11 +28,22 @@ def _cells(column: np.ndarray) -> list[str]:
 
 def write_csv(path: Path, columns: dict[str, np.ndarray]) -> None:
     """A CSV of equal-length columns; NaN is written as an empty cell (quoting as needed, rows
-    ended by a newline)."""
+    ended by a newline).
+
+    A table of floats only (every table but cycles.csv) is written a row at a time with one
+    ``%``-format of its columns, the same text as :func:`_cells` cell by cell in a third of the
+    time: no float's text but NaN's contains "nan", so blanking it there is exact.
+    """
+    values = [np.asarray(column) for column in columns.values()]
     with open(path, "w", newline="", encoding="utf-8") as file:
         writer = csv.writer(file, lineterminator="\n")
         writer.writerow(columns)
-        writer.writerows(zip(*(_cells(column) for column in columns.values()), strict=True))
+        if values and all(v.dtype.kind == "f" for v in values):
+            row = ",".join(["%.9g"] * len(values))
+            rows = np.column_stack(values).tolist()
+            file.writelines((row % tuple(r)).replace("nan", "") + "\n" for r in rows)
+        else:
+            writer.writerows(zip(*(_cells(v) for v in values), strict=True))
 
 
 def measured_grf_columns(trial: Trial) -> dict[str, np.ndarray]:
