@@ -6,10 +6,11 @@ drawn as arrows at the COP, 1 m per body weight (per 1000 N without a body mass,
 recording). The camera pans with the mid-hip; floor marks every 0.5 m show the progression.
 It plays in real time with every trial frame up to 30 Hz; above that it keeps every k-th frame,
 k = ⌈rate / 30⌉ (a 100 Hz trial gives frames 0, 4, 8, … at 25 fps, a 60 or 120 Hz trial 30 fps;
-:func:`stick_frame_indices`): the frame rates of clinical video, and encoding is the slow part
-(about 2.4 ms per 640 × 480 frame here, 85 % of the video's time: 1.2 s CPU for a 10-s trial at
-50 fps). The codec is OpenCV's ``mp4v`` (MPEG-4 Part 2), which this OpenCV build both writes
-and reads.
+:func:`stick_frame_indices`): the frame rates of clinical video. The picture is 480 × 360: a
+stick figure needs no more, and encoding, 85 % of the video's time, costs in proportion to the
+pixels (2.4 ms per 640 × 480 frame here, 1.0 ms at 480 × 360: a 10-s trial's video at 25 fps
+takes 0.25 s CPU, where 640 × 480 at 50 fps took 1.2 s). The codec is OpenCV's ``mp4v``
+(MPEG-4 Part 2), which this OpenCV build both writes and reads.
 
 A trial's own video (``<stem>.mp4`` or ``<stem>.avi`` beside the trial, DESIGN §2) is taken to
 start with the trial's first frame: video frame k is placed at t₀ + k / fps, with fps from the
@@ -31,7 +32,7 @@ from ..trial import SIDES, Trial
 from .rerun import grf_scale_m_per_N
 
 VIDEO_SUFFIXES = (".mp4", ".avi")
-STICK_SIZE_PX = (640, 480)  # width, height
+STICK_SIZE_PX = (480, 360)  # width, height
 VIEW_HEIGHT_M = 2.2  # metres of the sagittal plane shown vertically (floor at 10 % height)
 FLOOR_MARK_M = 0.5
 MAX_STICK_FPS = 30.0
