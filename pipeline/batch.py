@@ -37,7 +37,7 @@ import signal
 import sys
 import time
 from collections import deque
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import asdict
 from functools import partial
@@ -60,6 +60,16 @@ WORKER_PRELOAD = [
     "pipeline.dynamics",
     "pipeline.report.write",
 ]
+# What the writers of each output import (each imports it only when asked for, see
+# pipeline.report.write): a fork server imports those of its batch's outputs too, so that each
+# fresh worker does not spend 1.2 s importing them again (jinja2 and matplotlib 0.43 s, rerun
+# 0.50 s, pandas 0.30 s here).
+OUTPUT_PRELOAD = {
+    "html": ["pipeline.report.html", "pipeline.report.plots"],
+    "rrd": ["pipeline.report.rerun", "rerun"],
+    "video": ["pipeline.report.video", "cv2"],
+    "opensim": ["pipeline.report.opensim"],
+}
 STOP_GRACE_S = 2.0  # a worker asked to stop gets this long before it is killed
 # A worker is replaced after this many trials: what the plotting and recording libraries keep
 # between trials then cannot pile up (a worker's peak memory grew from 275 to 495 MiB between
@@ -182,9 +192,12 @@ def _one_math_thread() -> Iterator[None]:
                 os.environ[var] = value
 
 
-def worker_context(single: bool = False) -> multiprocessing.context.BaseContext:
+def worker_context(
+    single: bool = False, outputs: Sequence[str] = ()
+) -> multiprocessing.context.BaseContext:
     """How workers start: forked from this process for a ``single`` trial (the stages imported
-    here first), else from a fork server that imported them once; spawned where neither exists."""
+    here first), else from a fork server that imported them and the writers of ``outputs``
+    once (:data:`OUTPUT_PRELOAD`); spawned where neither exists."""
     methods = multiprocessing.get_all_start_methods()
     if single and "fork" in methods:
         for module in WORKER_PRELOAD:
@@ -193,7 +206,8 @@ def worker_context(single: bool = False) -> multiprocessing.context.BaseContext:
     if "forkserver" not in methods:
         return multiprocessing.get_context("spawn")
     ctx = multiprocessing.get_context("forkserver")
-    ctx.set_forkserver_preload(WORKER_PRELOAD)
+    writers = [module for output in outputs for module in OUTPUT_PRELOAD.get(output, [])]
+    ctx.set_forkserver_preload([*WORKER_PRELOAD, *writers])
     return ctx
 
 
@@ -438,7 +452,11 @@ def run_batch(
 
                 run_on_cluster(todo, keys, settings, scheduler, done, timeout_s)
             elif todo:
-                run_local(todo, out, settings, max(1, n_jobs), timeout_s, done, keys=keys)
+                # a fork server keeps the writers of these outputs imported (OUTPUT_PRELOAD)
+                context = worker_context(single=len(todo) == 1, outputs=outputs)
+                run_local(
+                    todo, out, settings, max(1, n_jobs), timeout_s, done, keys=keys, context=context
+                )
         finally:
             progress.close()
     ordered = [results[i] for i in sorted(results)]
