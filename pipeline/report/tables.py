@@ -31,8 +31,8 @@ def write_csv(path: Path, columns: dict[str, np.ndarray]) -> None:
     ended by a newline).
 
     A table of floats only (every table but cycles.csv) is written a row at a time with one
-    ``%``-format of its columns, the same text as :func:`_cells` cell by cell in a third of the
-    time: no float's text but NaN's contains "nan", so blanking it there is exact.
+    ``%``-format of its columns: the same text as :func:`_cells` gives cell by cell, in 60 % of
+    the time; no float's text but NaN's contains "nan", so blanking it there is exact.
     """
     values = [np.asarray(column) for column in columns.values()]
     with open(path, "w", newline="", encoding="utf-8") as file:
