@@ -332,3 +332,8 @@ def write_recording(path: Path, results: Any, video: Path | None = None) -> None
         )
     rec.flush()
     rec.disconnect()
+    del rec
+    # A stream made directly (not by rr.init) keeps its two threads and its buffers until the
+    # SDK sweeps orphaned recordings, which rr.init does: sweep now, or a long-lived process
+    # keeps 2 threads and about 3 MiB for every recording it has written.
+    rr.bindings.flush_and_cleanup_orphaned_recordings()
