@@ -62,18 +62,20 @@ WORKER_PRELOAD = [
 ]
 # What the writers of each output import (each imports it only when asked for, see
 # pipeline.report.write): a fork server imports those of its batch's outputs too, so that each
-# fresh worker does not spend 1.2 s importing them again (jinja2 and matplotlib 0.43 s, rerun
-# 0.50 s, pandas 0.30 s here).
+# fresh worker does not import them again (jinja2 and matplotlib 0.43 s here). Only modules that
+# start no thread on import: a forked worker has none of its parent's threads, and a library
+# whose import started some (rerun starts three, pandas one) may wait on them for ever; those
+# are imported in each worker.
 OUTPUT_PRELOAD = {
     "html": ["pipeline.report.html", "pipeline.report.plots"],
-    "rrd": ["pipeline.report.rerun", "rerun"],
     "video": ["pipeline.report.video", "cv2"],
-    "opensim": ["pipeline.report.opensim"],
 }
 STOP_GRACE_S = 2.0  # a worker asked to stop gets this long before it is killed
 # A worker is replaced after this many trials: what the plotting and recording libraries keep
 # between trials then cannot pile up (a worker's peak memory grew from 275 to 495 MiB between
-# batches of 20 and 200 trials with every output; bench/results.md).
+# batches of 20 and 200 trials with every output; bench/results.md). The Rerun SDK keeps the
+# blueprint stream of every recording written, with its two threads, until the process ends
+# (about 1 MiB a trial with every output; pipeline.report.rerun frees the data streams).
 TRIALS_PER_WORKER = 20
 SIDE_FILES = (".mot", ".vsk", ".mp")  # read by ingestion whichever trial of the folder it is
 VIDEO_FILES = (".mp4", ".avi")

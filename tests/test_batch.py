@@ -17,7 +17,7 @@ import pytest
 from conftest import REPO, shared_path
 
 from pipeline.batch import run_batch, run_local, source_digest
-from pipeline.cli import main
+from pipeline.cli import MATH_THREAD_VARS, main
 from pipeline.config import load_config
 from pipeline.run import TrialResult
 from pipeline.sessions import TrialJob, discover
@@ -303,3 +303,22 @@ def test_start_up_imports_no_heavy_module() -> None:
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert "--scheduler ADDRESS" in run.stdout and "--timeout SECONDS" in run.stdout
     assert run.stderr.strip().splitlines()[-1] == "[]", run.stderr
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="counts threads in /proc (Linux)")
+def test_fork_server_preload_starts_no_thread() -> None:
+    """Everything a fork server imports before it forks workers (the stages and the writers of
+    every output, one math thread as in a batch) leaves the process with its main thread only:
+    a forked worker would have none of the others."""
+    code = (
+        "import importlib, os, sys\n"
+        "from pipeline.batch import OUTPUT_PRELOAD, WORKER_PRELOAD\n"
+        "for name in [*WORKER_PRELOAD, *(m for ms in OUTPUT_PRELOAD.values() for m in ms)]:\n"
+        "    importlib.import_module(name)\n"
+        "print(len(os.listdir(f'/proc/{os.getpid()}/task')), file=sys.stderr)\n"
+    )
+    env = {**os.environ, **dict.fromkeys(MATH_THREAD_VARS, "1")}
+    run = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, env=env
+    )
+    assert run.stderr.strip().splitlines()[-1] == "1", run.stderr
