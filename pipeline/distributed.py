@@ -63,7 +63,8 @@ def isolated_trial(
         results.__setitem__,
         task,
         {0: key},
-        context=worker_context(),  # a fork server: the threaded Dask worker is never forked
+        # a fork server (the threaded Dask worker is never forked), with the outputs' writers
+        context=worker_context(outputs=settings[2]),
     )
     return results[0]
 
