@@ -103,6 +103,10 @@ _MOMENT_UNITS = {
 }
 _LENGTH_UNITS = {"mm": 1e-3, "cm": 1e-2, "m": 1.0}
 
+#: A plate's loads in its own frame: force (Ta, 3), COP (Ta, 3) relative to the surface centre,
+#: and the free moment T_z (Ta,).
+Wrench = tuple[np.ndarray, np.ndarray, np.ndarray]
+
 
 class _BrokenPlate(Exception):
     """A plate whose metadata or data cannot give loads; the message is the cause."""
@@ -231,15 +235,17 @@ def _plate(
     origin_m = _param_column(fp, "ORIGIN", (3,), index) * point_scale
     poly = _cop_polynomial(fp, index) if plate_type == 3 else None
 
-    def plate_wrench(v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def plate_wrench(v: np.ndarray) -> Wrench:
         return _plate_frame_loads(plate_type, v, origin_m, poly)
 
     if config.get("baseline", "zero") == "zero":
-        values = _apply_zero_baseline(c3d, fp, plate_type, values, plate_wrench, notes)
+        values = _apply_zero_baseline(c3d, fp, plate_type, values, notes)
+    wrench = plate_wrench(values)
     if plate_type in (2, 4):
         half_size = np.abs((corners - centre) @ rotation[:, :2]).max(axis=0)
-        values = _check_moment_unit(
+        wrench = _check_moment_unit(
             values,
+            wrench,
             factors[3],
             half_size,
             point_scale,
@@ -247,8 +253,8 @@ def _plate(
             plate_wrench,
             notes,
         )
-    with np.errstate(divide="ignore", invalid="ignore"):  # COP of unloaded samples: masked
-        force_p, cop_p, tz = plate_wrench(values)
+    force_p, cop_p, tz = wrench
+    with np.errstate(invalid="ignore"):  # COP of unloaded samples: masked below
         cop = cop_p @ rotation.T + centre
         free_moment = np.outer(tz, z_axis)
     up = _upward_normal(z_axis, centre, up_hint)
@@ -318,11 +324,9 @@ def _channel_factors(
     return factors
 
 
-def _cop_off_plate(
-    values: np.ndarray, half_size: np.ndarray, threshold_N: float, plate_wrench: Any
-) -> float:
+def _cop_off_plate(wrench: Wrench, half_size: np.ndarray, threshold_N: float) -> float:
     """Median over loaded samples of how far the COP lies out, in plate half-sizes (≤ 1 on)."""
-    force, cop, _ = plate_wrench(values)
+    force, cop, _ = wrench
     loaded = np.abs(force[:, 2]) > threshold_N
     if not loaded.any():
         return 0.0
@@ -331,33 +335,36 @@ def _cop_off_plate(
 
 def _check_moment_unit(
     values: np.ndarray,
+    wrench: Wrench,
     stated_factor: float,
     half_size: np.ndarray,
     point_scale_m: float,
     threshold_N: float,
-    plate_wrench: Any,
+    plate_wrench: Callable[[np.ndarray], Wrench],
     notes: list[str],
-) -> np.ndarray:
-    """Moments in N·(POINT:UNITS) when the stated moment unit puts the COP off the plate.
+) -> Wrench:
+    """The plate-frame loads, with the moments in N·(POINT:UNITS) when the stated moment unit
+    puts the COP off the plate (``wrench``: the loads of ``values`` as stated).
 
     Some files label moment channels "Nm" while the values are N·mm (the c3d.org Vicon 370
     sample_03: a COP 78 m from the plate as labelled, on the plate in N·mm). The COP of a real
     load lies on the plate, so the stated unit is kept unless the COP it gives is off the plate
     (median beyond 1.5 half-sizes) and N·(POINT:UNITS) puts it on.
     """
-    if _cop_off_plate(values, half_size, threshold_N, plate_wrench) <= 1.5:
-        return values
+    if _cop_off_plate(wrench, half_size, threshold_N) <= 1.5:
+        return wrench
     if stated_factor != point_scale_m:
         rescaled = values.copy()
         rescaled[:, 3:6] *= point_scale_m / stated_factor
-        if _cop_off_plate(rescaled, half_size, threshold_N, plate_wrench) <= 1.5:
+        rescaled_wrench = plate_wrench(rescaled)
+        if _cop_off_plate(rescaled_wrench, half_size, threshold_N) <= 1.5:
             notes.append(
                 "moment channels in the stated unit put the COP off the plate; "
                 f"read as N·{_point_unit_name(point_scale_m)}"
             )
-            return rescaled
+            return rescaled_wrench
     notes.append("the COP lies off the plate (check CORNERS, ORIGIN and the moment units)")
-    return values
+    return wrench
 
 
 def _point_unit_name(scale: float) -> str:
@@ -409,12 +416,19 @@ def _origin_vector(plate_type: int, origin_m: np.ndarray) -> np.ndarray:
     return -origin_m
 
 
+def _plate_fz(plate_type: int, values: np.ndarray) -> np.ndarray:
+    """The plate-frame vertical force of the channels: Fz, or Kistler's fz1 + … + fz4."""
+    if plate_type == 3:
+        return values[:, 4] + values[:, 5] + values[:, 6] + values[:, 7]
+    return values[:, 2]
+
+
 def _plate_frame_loads(
     plate_type: int,
     values: np.ndarray,
     origin_m: np.ndarray,
     poly: np.ndarray | None,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+) -> Wrench:
     """Force (Ta, 3), COP (Ta, 3) relative to the surface centre, and T_z (Ta,), plate frame."""
     origin = _origin_vector(plate_type, origin_m)
     if plate_type == 1:
@@ -456,12 +470,7 @@ def _kistler_cop_correction(
 
 
 def _apply_zero_baseline(
-    c3d: C3DFile,
-    fp: dict[str, Any],
-    plate_type: int,
-    values: np.ndarray,
-    plate_wrench: Any,
-    notes: list[str],
+    c3d: C3DFile, fp: dict[str, Any], plate_type: int, values: np.ndarray, notes: list[str]
 ) -> np.ndarray:
     """Subtract the mean of the ZERO frames from the force and moment channels (module doc)."""
     zero = np.asarray(fp.get("ZERO", [0, 0])).ravel()
@@ -478,7 +487,7 @@ def _apply_zero_baseline(
     offsets = values[window].mean(axis=0)
     if plate_type == 1:
         offsets[3:5] = 0.0  # COP channels are positions, not offsets
-    fz = plate_wrench(values)[0][:, 2]
+    fz = _plate_fz(plate_type, values)
     unloaded_level = np.median(fz)  # in a walking trial a plate is unloaded most of the time
     departure = abs(fz[window].mean() - unloaded_level)
     if departure > max(_LOADED_BASELINE_N, _LOADED_BASELINE_FRACTION * np.ptp(fz)):
