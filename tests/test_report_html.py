@@ -140,6 +140,114 @@ def test_report_states_the_planar_model_and_its_residuals(batch_out):
     assert "link lengths and point coordinates from walk_static" in section
 
 
+# --- the cycle figure's two layers ----------------------------------------------------------
+
+
+def _cycles(scale: float) -> dict[str, dict[str, np.ndarray]]:
+    """Three gait cycles of every cycle-figure variable per side: a sine about the middle of the
+    panel's clinical range, ``scale`` × a quarter of the range in amplitude (1: well inside)."""
+    from pipeline.report.plots import CYCLE_SCALES
+
+    percent = np.linspace(0.0, 100.0, 101)
+    shape = np.sin(2 * np.pi * percent / 100.0)
+    rng = np.random.default_rng(7)
+
+    def cycles(low: float, high: float) -> np.ndarray:
+        wave = shape + 0.05 * rng.standard_normal((3, 101))
+        return 0.5 * (low + high) + scale * 0.25 * (high - low) * wave
+
+    return {
+        side: {name: cycles(low, high) for name, (low, high, _) in CYCLE_SCALES.items()}
+        for side in ("r", "l")
+    }
+
+
+def _svg_of(uri: str) -> str:
+    import base64
+
+    return base64.b64decode(uri.split(",", 1)[1]).decode("utf-8")
+
+
+def test_cycle_figure_layers_make_one_valid_svg():
+    """Axes and curves are drawn as two figures and overlaid: the result is one well-formed SVG
+    with unique ids, every clip path and marker reference resolving, the axes' tick labels as
+    text and the 18 mean curves (9 panels, 2 sides) in the curves layer."""
+    import re
+    import xml.etree.ElementTree as ET
+
+    from pipeline.report.plots import _CycleFigure
+
+    svg = _svg_of(_CycleFigure(("angle", "moment", "power")).draw(_cycles(1.0), {"r": 60.0}))
+    ET.fromstring(svg.encode("utf-8"))
+    ids = re.findall(r' id="([^"]+)"', svg)
+    assert len(ids) == len(set(ids))
+    references = set(re.findall(r'(?:url\(#|href="#)([^)"]+)', svg))
+    assert references and references <= set(ids)
+    assert svg.count("<text") > 50  # tick labels, titles, axis labels, legend
+    curves = svg[svg.index('id="curves-figure_1"') :]
+    assert "<text" not in curves
+    assert len(re.findall(r'<g id="curves-line2d_\d+"', curves)) >= 18
+
+
+def test_cycle_figure_keeps_its_background_for_curves_in_the_same_range(monkeypatch):
+    """The axes layer depends only on the axis limits, each panel's clinical range widened by
+    whole ticks for curves beyond it: a second trial in the range reuses it (one figure drawn,
+    the curves), a trial with 4 times the amplitude gets limits (and a background) of its own,
+    and every mean curve lies inside its axis."""
+    from pipeline.report import plots
+
+    drawn = []
+    svg_text = plots._svg_text
+    monkeypatch.setattr(plots, "_svg_text", lambda fig: drawn.append(fig) or svg_text(fig))
+    rows = ("angle", "moment", "power")
+    figure = plots._CycleFigure(rows)
+    first = _svg_of(figure.draw(_cycles(1.0), {}))
+    assert drawn == [figure.back, figure.front]
+    second = _svg_of(figure.draw(_cycles(1.02), {}))
+    assert drawn[2:] == [figure.front]
+    assert len(figure.backgrounds) == 1
+    head = first[: first.index('id="curves-figure_1"')]
+    assert second.startswith(head) and second != first
+    names = [plots.CYCLE_ROWS[row][0][joint] for row in rows for joint in plots.JOINTS]
+    clinical = [plots.CYCLE_SCALES[name][:2] for name in names]
+    assert next(iter(figure.backgrounds)) == tuple(clinical)
+    figure.draw(_cycles(4.0), {})
+    assert len(figure.backgrounds) == 2
+    wide = next(reversed(figure.backgrounds))
+    for (r, c), name, (low, high) in zip(np.ndindex(figure.axes.shape), names, wide, strict=True):
+        assert figure.axes[r, c].get_ylim() == figure.back_axes[r, c].get_ylim() == (low, high)
+        clinical_low, clinical_high, step = plots.CYCLE_SCALES[name]
+        assert low < clinical_low and high > clinical_high
+        assert ((clinical_low - low) / step) % 1 == 0 and ((high - clinical_high) / step) % 1 == 0
+        for side in ("r", "l"):
+            mean = figure.lines[r, c, side].get_ydata()
+            assert low <= mean.min() and mean.max() <= high
+
+
+def test_cycle_scales_hold_the_normative_bars():
+    """Each panel's clinical range takes in its normative features' ±3 SD bars (METHODS §12),
+    so that they never widen the axis by themselves."""
+    from pipeline.report.plots import CYCLE_SCALES, NORMATIVE_FEATURES
+
+    for name, _, mean, sd, feature in NORMATIVE_FEATURES:
+        low, high, _ = CYCLE_SCALES[name]
+        reach = 0.0 if sd is None else 3 * sd
+        assert low <= mean - reach and mean + reach <= high, feature
+
+
+def test_overlay_refuses_layers_of_different_sizes():
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from pipeline.report.plots import _overlay, _svg_text
+
+    small, large = Figure(figsize=(2, 2)), Figure(figsize=(3, 2))
+    for fig in (small, large):
+        FigureCanvasAgg(fig)
+    with pytest.raises(ValueError, match="differ in size"):
+        _overlay(_svg_text(small), _svg_text(large))
+
+
 # --- in a real browser ------------------------------------------------------------------------
 
 
