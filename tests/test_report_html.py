@@ -235,6 +235,44 @@ def test_cycle_scales_hold_the_normative_bars():
         assert low <= mean - reach and mean + reach <= high, feature
 
 
+def _muscle_forces(peak_N: float):
+    """One 1-s gait cycle per leg of every model muscle, peak force ``peak_N``."""
+    from types import SimpleNamespace
+
+    from pipeline.muscles import MUSCLE_NAMES
+
+    t = np.linspace(0.0, 1.0, 101)
+    k = np.arange(len(MUSCLE_NAMES))
+    force = peak_N * np.clip(np.sin(2 * np.pi * (t[:, None] + k / len(k))), 0.0, None)
+    forces = SimpleNamespace(time_s=t, force_N={"r": force, "l": 0.9 * force})
+    cycle = SimpleNamespace(start_s=0.0, end_s=1.0, foot_off_s=0.6)
+    return forces, {"r": cycle, "l": cycle}
+
+
+def test_muscle_figure_layers_share_a_background_for_legs_of_similar_strength(monkeypatch):
+    """The muscle figure's force axes end at a round value above 1.3 × each leg's peak: 2000 N
+    and 2100 N peaks share one background (drawn once), a 900 N leg gets another; the result
+    is one valid SVG whose curves and EMG bars lie below the axes' top."""
+    import xml.etree.ElementTree as ET
+
+    from pipeline.report import plots
+
+    drawn = []
+    svg_text = plots._svg_text
+    monkeypatch.setattr(plots, "_svg_text", lambda fig: drawn.append(fig) or svg_text(fig))
+    figure = plots._MuscleFigure(("r", "l"))
+    svg = _svg_of(figure.draw(*_muscle_forces(2000.0)))
+    ET.fromstring(svg.encode("utf-8"))
+    figure.draw(*_muscle_forces(2100.0))
+    assert drawn == [figure.back, figure.front, figure.front]
+    figure.draw(*_muscle_forces(900.0))
+    assert len(figure.backgrounds) == 2
+    for ax, back in zip(figure.axes, figure.back_axes, strict=True):
+        low, high = ax.get_ylim()
+        assert back.get_ylim() == (low, high) and high in (1200.0, 1500.0)
+        assert all(line.get_ydata().max() < high for line in ax.get_lines())
+
+
 def test_overlay_refuses_layers_of_different_sizes():
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
