@@ -16,13 +16,16 @@ sample, separated by tabs or spaces. Header lines are
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 
 from ..errors import TrialError
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 _SIMM_KEYS = {"datacolumns": "nColumns", "datarows": "nRows"}
 
@@ -101,18 +104,21 @@ def read_mot(path: str | Path) -> tuple[pd.DataFrame, dict[str, Any]]:
         values = np.array(rows, dtype=float).reshape(len(rows), len(columns))
     except ValueError as err:
         raise TrialError(name, f"non-numeric value in the data rows ({err})") from err
+    import pandas as pd  # here: writing needs no pandas (its import is slow)
+
     return pd.DataFrame(values, columns=columns), header
 
 
-def write_mot(path: str | Path, df: pd.DataFrame, name: str, in_degrees: bool) -> None:
-    """Write a version-1 ``.mot`` file OpenSim reads; ``df`` must have a ``time`` column.
+def write_mot(path: str | Path, table: Mapping[str, Any], name: str, in_degrees: bool) -> None:
+    """Write a version-1 ``.mot`` file OpenSim reads; ``table`` maps column names to columns
+    (a DataFrame does) and must have a ``time`` column.
 
     The time column is written first; numbers with 10 significant digits, NaN as ``nan``.
     """
-    if "time" not in df.columns:
+    if "time" not in table:
         raise ValueError("write_mot needs a 'time' column")
-    columns = ["time", *[c for c in df.columns if c != "time"]]
-    values = df[columns].to_numpy(dtype=float)
+    columns = ["time", *[str(c) for c in table if c != "time"]]
+    values = np.column_stack([np.asarray(table[c], dtype=float) for c in columns])
     lines = [
         name,
         "version=1",

@@ -27,7 +27,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pandas as pd
 
 from ..io.mot import write_mot
 from ..io.trc import write_trc
@@ -63,12 +62,16 @@ def marker_table(results: Any) -> tuple[list[str], np.ndarray]:
 
 
 def hold_nearest(values: np.ndarray) -> np.ndarray:
-    """Fill NaN rows of (T, 3) with the nearest earlier valid row (later for leading NaN)."""
-    filled = pd.DataFrame(values).ffill().bfill().to_numpy()
-    return np.nan_to_num(filled, nan=0.0)
+    """Fill the NaN of each column of (T, K) with its nearest earlier value (the first one for
+    leading NaN); a column without any value becomes zeros."""
+    finite = np.isfinite(values)
+    rows = np.where(finite, np.arange(len(values))[:, None], -1)
+    np.maximum.accumulate(rows, axis=0, out=rows)  # the last valid row at or before each
+    rows = np.where(rows < 0, np.argmax(finite, axis=0), rows)
+    return np.nan_to_num(np.take_along_axis(values, rows, axis=0), nan=0.0)
 
 
-def grf_table(trial: Trial) -> pd.DataFrame:
+def grf_table(trial: Trial) -> dict[str, np.ndarray]:
     """The ``grf.mot`` columns: time, forces, points, then torques, right then left foot."""
     nan3 = np.full((trial.n_frames, 3), np.nan)
     forces, points, torques = {}, {}, {}
@@ -87,16 +90,16 @@ def grf_table(trial: Trial) -> pd.DataFrame:
             forces[f"{prefix}ground_force_v{axis}"] = force[:, k]
             points[f"{prefix}ground_force_p{axis}"] = cop[:, k]
             torques[f"{prefix}ground_torque_{axis}"] = torque[:, k]
-    return pd.DataFrame({"time": trial.time_s} | forces | points | torques)
+    return {"time": trial.time_s} | forces | points | torques
 
 
-def _ordered_grf(table: pd.DataFrame) -> pd.DataFrame:
+def _ordered_grf(table: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     """Columns in the order of OpenSim's example: per foot v, p; then the torques per foot."""
     order = ["time"]
     for prefix, _ in FOOT_SETS.values():
         order += [f"{prefix}ground_force_{q}{a}" for q in "vp" for a in "xyz"]
     order += [f"{prefix}ground_torque_{a}" for prefix, _ in FOOT_SETS.values() for a in "xyz"]
-    return table[order]
+    return {name: table[name] for name in order}
 
 
 def external_loads_xml(datafile: str, name: str = "external_loads") -> ET.ElementTree:
