@@ -58,6 +58,7 @@ WORKER_PRELOAD = [
     "pipeline.joints",
     "pipeline.planar",
     "pipeline.dynamics",
+    "pipeline.muscles",
     "pipeline.report.write",
 ]
 # What the writers of each output import (each imports it only when asked for, see
@@ -71,12 +72,15 @@ OUTPUT_PRELOAD = {
     "video": ["pipeline.report.video", "cv2"],
 }
 STOP_GRACE_S = 2.0  # a worker asked to stop gets this long before it is killed
-# A worker is replaced after this many trials: what the plotting and recording libraries keep
-# between trials then cannot pile up (a worker's peak memory grew from 275 to 495 MiB between
-# batches of 20 and 200 trials with every output; bench/results.md). The Rerun SDK keeps the
-# blueprint stream of every recording written, with its two threads, until the process ends
-# (about 1 MiB a trial with every output; pipeline.report.rerun frees the data streams).
-TRIALS_PER_WORKER = 20
+# A worker is replaced after this many trials, so that what the plotting and recording libraries
+# keep between trials cannot pile up: the Rerun SDK keeps the blueprint stream of every
+# recording written, with its two threads, until the process ends (pipeline.report.rerun frees
+# the data streams), and a worker writing every output grows by about 1.1 MiB a trial (307 ->
+# 372 MiB over 60 trials here). A fresh worker costs about 2.5 s on its first trial (Rerun and
+# pyarrow imports, the report's figures built): 125 ms a trial when replaced every 20 trials,
+# 50 ms every 50, where the growth stays under 60 MiB (200 copies of the 10-s trial with every
+# output, 2 jobs: 1.37 -> 1.21 s per trial per core).
+TRIALS_PER_WORKER = 50
 SIDE_FILES = (".mot", ".vsk", ".mp")  # read by ingestion whichever trial of the folder it is
 VIDEO_FILES = (".mp4", ".avi")
 
