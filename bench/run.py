@@ -50,6 +50,34 @@ STAGES = [
 ]
 
 
+def machine_reference_ms() -> tuple[float, float]:
+    """CPU time (ms, best of 3) of two fixed workloads, the interpreter's speed (5·10⁶ Python
+    additions) and memory traffic (20 copies of a 20 MB array): the speed of this shared
+    machine varies from hour to hour, and every other figure moves with these two."""
+    import numpy as np
+
+    def python_loop() -> None:
+        total = 0
+        for i in range(5_000_000):
+            total += i
+
+    block = np.ones(2_500_000)
+
+    def copies() -> None:
+        for _ in range(20):
+            block.copy()
+
+    return tuple(  # type: ignore[return-value]
+        1e3 * min(_cpu_s(fn) for _ in range(3)) for fn in (python_loop, copies)
+    )
+
+
+def _cpu_s(fn: Callable[[], object]) -> float:
+    start = time.process_time()
+    fn()
+    return time.process_time() - start
+
+
 def _median_s(fn: Callable[[], object], repeats: int) -> float:
     """Median CPU time of ``fn`` (s) after one warm-up: CPU, not wall time, so that other work
     on a shared machine does not count."""
@@ -416,6 +444,7 @@ def main() -> None:
     simulated = [(s, simulated_session(s)) for s in SIMULATED_S if s <= args.longest]
     ten_s = simulated[0][1] / "walk.c3d"
     load_before = os.getloadavg()[0]
+    reference_before = machine_reference_ms()
     sections = [
         "## Stage times in process (median CPU ms), bare ezc3d read beside, peak memory",
         "",
@@ -455,6 +484,12 @@ def main() -> None:
         f"asserted in tests. Load average (1 min) before and after: {load_before:.1f} and "
         f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores: other work on the machine slows "
         "every figure, CPU times too (shared caches), so compare ratios within one run.",
+        "",
+        "Machine speed, CPU time of two fixed workloads (5·10⁶ Python additions / 20 copies "
+        "of a 20 MB array): {:.0f} / {:.0f} ms before the run, {:.0f} / {:.0f} ms after "
+        "(figures of runs at different speeds compare in proportion).".format(
+            *reference_before, *machine_reference_ms()
+        ),
         "",
         *sections,
     ]
