@@ -104,7 +104,7 @@ def read_mot(path: str | Path) -> tuple[pd.DataFrame, dict[str, Any]]:
         values = np.array(rows, dtype=float).reshape(len(rows), len(columns))
     except ValueError as err:
         raise TrialError(name, f"non-numeric value in the data rows ({err})") from err
-    import pandas as pd  # here: writing needs no pandas (its import is slow)
+    import pandas as pd  # only here: its import is slow, and writing needs none
 
     return pd.DataFrame(values, columns=columns), header
 
@@ -117,7 +117,7 @@ def write_mot(path: str | Path, table: Mapping[str, Any], name: str, in_degrees:
     """
     if "time" not in table:
         raise ValueError("write_mot needs a 'time' column")
-    columns = ["time", *[str(c) for c in table if c != "time"]]
+    columns = ["time", *[c for c in table if c != "time"]]
     values = np.column_stack([np.asarray(table[c], dtype=float) for c in columns])
     lines = [
         name,
