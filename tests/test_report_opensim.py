@@ -92,6 +92,17 @@ def test_grf_round_trip_and_swing_values(sim, sim_export):
         assert np.all(np.isin(cop[~stance], cop[stance]))  # held at a contact COP
 
 
+def test_hold_nearest_fills_each_column_from_its_last_value():
+    """Swing-phase COP for OpenSim: each column's NaN take its previous value, leading NaN the
+    first value, and a column without any value becomes zeros."""
+    from pipeline.report.opensim import hold_nearest
+
+    nan = np.nan
+    values = np.array([[nan, 1.0, nan], [2.0, nan, nan], [nan, nan, nan], [3.0, 4.0, nan]])
+    expected = np.array([[2.0, 1.0, 0.0], [2.0, 1.0, 0.0], [2.0, 1.0, 0.0], [3.0, 4.0, 0.0]])
+    np.testing.assert_array_equal(hold_nearest(values), expected)
+
+
 def test_external_loads_name_the_feet_and_the_columns(sim_export):
     root = ET.parse(sim_export / "external_loads.xml").getroot()
     loads = root.find("ExternalLoads")
