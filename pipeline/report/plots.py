@@ -200,7 +200,7 @@ class _LayeredFigure:
     limits, and the data on transparent axes (``front``). Drawing axes and ticks is most of an
     SVG's time, so the process keeps the last backgrounds drawn, by a key of their limits."""
 
-    BACKGROUNDS_KEPT = 8  # about 150 kB of SVG text each
+    BACKGROUNDS_KEPT = 8  # about 80 kB of SVG text each (the joint curves)
 
     def __init__(self) -> None:
         self.back, self.back_axes = self._layer()
