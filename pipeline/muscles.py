@@ -560,42 +560,57 @@ def _residual(nu, moments, arms, w, fmax, wr, onset):
     return moments - np.einsum("njk,nk->nj", arms, force) - reserve, force, reserve
 
 
-def _line_search(nu, step, gap, moments, arms, w, fmax, wr, onset, sweeps: int = 40):
+LINE_SEARCH_BLOCK = 2048  # frames searched together: temporaries of (frames, 2K + 8, K)
+
+
+def _line_search(nu, step, gap, moments, arms, w, fmax, wr, onset):
     """Exact line search along the Newton step: the root of φ'(α) = −gap(ν + α d)·d.
 
     φ(α) = D(ν + α d) is convex and piecewise quadratic, so φ' is increasing and piecewise
-    linear, with φ'(0) < 0. The full step is kept when φ'(1) ≤ 0; otherwise the root in (0, 1) is
-    found by the Illinois variant of regula falsi, exact once it lands on the right linear piece.
-    Working with φ' (moments) rather than φ avoids the cancellation in differences of D. Only the
-    frames still searching are evaluated.
+    linear, with φ'(0) < 0. Its kinks are where a muscle's s_k = Σ_j r_jk ν_j reaches 0 or
+    2 w_k F_max,k, or a multiplier |ν_j| the reserve's dead zone 2 W R₀, all linear in α. The
+    full step is kept when φ'(1) ≤ 0; otherwise φ' is evaluated at every kink inside (0, 1) and
+    the root interpolated on the linear piece where φ' changes sign: exact, in one batched
+    evaluation. Working with φ' (moments) rather than φ avoids the cancellation in
+    differences of D.
     """
 
     def slope(alpha: np.ndarray, i: np.ndarray) -> np.ndarray:
-        trial = nu[i] + alpha[:, None] * step[i]
-        g, _, _ = _residual(trial, moments[i], arms[i], w, fmax, wr, onset)
-        return -(g * step[i]).sum(axis=1)
+        """φ' at the steps ``alpha`` (n, C) of the frames ``i`` (n,)."""
+        trial = nu[i, None, :] + alpha[..., None] * step[i, None, :]  # (n, C, J)
+        s = np.einsum("njk,ncj->nck", arms[i], trial)
+        force = np.clip(s / (2.0 * w), 0.0, fmax)
+        reserve = np.sign(trial) * np.maximum(np.abs(trial) - 2.0 * wr * onset, 0.0) / (2.0 * wr)
+        g = moments[i, None, :] - np.einsum("njk,nck->ncj", arms[i], force) - reserve
+        return -(g * step[i, None, :]).sum(axis=-1)
 
     alpha = np.ones(len(nu))
-    s0 = -(gap * step).sum(axis=1)
     everyone = np.arange(len(nu))
-    s_one = slope(alpha, everyone)
-    i = np.flatnonzero(s_one > 0.0)  # the full step overshoots the minimum along the line
-    lo, hi = np.zeros(len(i)), np.ones(len(i))
-    s_lo, s_hi, tol = s0[i], s_one[i], 1e-9 * np.abs(s0[i])
-    for _ in range(sweeps):
-        if len(i) == 0:
-            break
-        mid = (lo * s_hi - hi * s_lo) / (s_hi - s_lo)
-        s_mid = slope(mid, i)
-        alpha[i] = mid
-        left, right = s_mid < -tol, s_mid > tol
-        lo, s_lo = np.where(left, mid, lo), np.where(left, s_mid, s_lo)
-        hi, s_hi = np.where(right, mid, hi), np.where(right, s_mid, s_hi)
-        # Illinois: halve the stale end's slope so the bracket shrinks from both sides
-        s_hi = np.where(left, 0.5 * s_hi, s_hi)
-        s_lo = np.where(right, 0.5 * s_lo, s_lo)
-        keep = left | right
-        i, lo, hi, s_lo, s_hi, tol = (x[keep] for x in (i, lo, hi, s_lo, s_hi, tol))
+    overshoot = everyone[slope(alpha[:, None], everyone)[:, 0] > 0.0]
+    for first in range(0, len(overshoot), LINE_SEARCH_BLOCK):  # blocks bound the temporaries
+        i = overshoot[first : first + LINE_SEARCH_BLOCK]
+        s0 = np.einsum("njk,nj->nk", arms[i], nu[i])
+        ds = np.einsum("njk,nj->nk", arms[i], step[i])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            kinks = np.concatenate(
+                [
+                    -s0 / ds,
+                    (2.0 * w * fmax - s0) / ds,
+                    (2.0 * wr * onset - nu[i]) / step[i],
+                    (-2.0 * wr * onset - nu[i]) / step[i],
+                ],
+                axis=1,
+            )
+        inside = (kinks > 0.0) & (kinks < 1.0)  # not NaN or ±inf (a parallel direction)
+        points = np.sort(np.where(inside, kinks, 1.0), axis=1)
+        points = np.concatenate([np.zeros((len(i), 1)), points, np.ones((len(i), 1))], axis=1)
+        values = slope(points, i)
+        values[:, 0] = -(gap[i] * step[i]).sum(axis=1)
+        m = np.argmax(values > 0.0, axis=1)  # the first point past the root (≥ 1: φ'(0) < 0)
+        rows = np.arange(len(i))
+        a0, a1 = points[rows, m - 1], points[rows, m]
+        f0, f1 = values[rows, m - 1], values[rows, m]
+        alpha[i] = a0 - f0 * (a1 - a0) / (f1 - f0)
     return alpha
 
 
