@@ -874,7 +874,7 @@ def residual_analysis(
 
     def first_below(col: int) -> int | None:
         """The first filtered candidate whose R(f) is at or below the column's noise line."""
-        hits = np.flatnonzero(computed & (np.sqrt(squares[:, col] / counts[col]) <= noise[col]))
+        hits = np.flatnonzero(computed & (rms(slice(None))[:, col] <= noise[col]))
         return int(hits[0]) if hits.size else None
 
     for col in analysed:
