@@ -11,6 +11,7 @@ the walking direction, y up, z = x × y (to the subject's right); see :class:`La
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -71,14 +72,19 @@ class LabAxes:
     vertical: np.ndarray
     forward: np.ndarray
 
-    @property
+    @cached_property
     def lateral(self) -> np.ndarray:
-        return np.cross(self.forward, self.vertical)
+        lateral = np.cross(self.forward, self.vertical)
+        lateral.flags.writeable = False
+        return lateral
 
-    @property
+    @cached_property
     def rotation(self) -> np.ndarray:
-        """3 × 3 matrix whose rows are the sagittal axes: ``p_sag = rotation @ p_lab``."""
-        return np.vstack([self.forward, self.vertical, self.lateral])
+        """3 × 3 matrix whose rows are the sagittal axes: ``p_sag = rotation @ p_lab``
+        (computed once: the stages rotate into the sagittal frame about 80 times a trial)."""
+        rotation = np.vstack([self.forward, self.vertical, self.lateral])
+        rotation.flags.writeable = False
+        return rotation
 
     def to_sagittal(self, p_lab: np.ndarray) -> np.ndarray:
         """Rotate lab-frame vectors (…, 3) into the sagittal frame (origin kept)."""
