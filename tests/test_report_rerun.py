@@ -152,6 +152,22 @@ def test_blueprint_saved_with_the_recording(sim_recording):
     assert len(reader.blueprints()) == 1
 
 
+def test_writing_recordings_leaves_no_thread_behind(sim, sim_recording, tmp_path):
+    """Each recording's data and blueprint streams are closed once written: a long-lived
+    process (a batch worker, a notebook) does not gather threads recording after recording
+    (the SDK's own save left two per recording)."""
+
+    def threads() -> int:
+        return len(os.listdir("/proc/self/task"))
+
+    if not Path("/proc/self/task").is_dir():
+        pytest.skip("counting threads needs /proc (Linux)")
+    before = threads()
+    for k in range(4):
+        write_recording(tmp_path / f"recording{k}.rrd", sim)
+    assert threads() - before < 2, (before, threads())
+
+
 def test_planar_model_lies_in_the_sagittal_plane_of_the_lab(sim, sim_recording):
     legs = read_entities(sim_recording)["/world/planar_model"]
     frame = 100

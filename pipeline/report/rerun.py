@@ -304,6 +304,37 @@ def blueprint(series: dict[str, tuple[np.ndarray, str, Any]], with_video: bool, 
     )
 
 
+def _save_with_blueprint(rr: Any, rec: Any, path: Path, layout: Any) -> None:
+    """``rec.save(path, default_blueprint=layout)``, with the blueprint's own stream closed once
+    its content is handed to the file.
+
+    The SDK's ``save`` logs the blueprint into a stream of its own and leaves that stream open,
+    with its two threads and about 0.6 MiB, until the process ends (rerun-sdk 0.41; no sweep of
+    orphaned recordings reaches it): a batch worker or a notebook writing many recordings would
+    gather two threads per recording. This is the same sequence of SDK calls as
+    ``rerun.blueprint.api.create_in_memory_blueprint`` and ``rerun.sinks.save``, keeping the
+    stream to disconnect it.
+    """
+    from rerun.recording_stream import RecordingStream
+
+    stream = RecordingStream._from_native(
+        rr.bindings.new_blueprint(
+            application_id=APPLICATION_ID,
+            make_default=False,
+            make_thread_default=False,
+            default_enabled=True,
+        )
+    )
+    stream.set_time("blueprint", sequence=0)
+    layout.to_blueprint()._log_to_stream(stream)
+    rr.bindings.save(
+        path=str(path),
+        default_blueprint=stream.memory_recording().storage,
+        recording=rec.to_native(),
+    )
+    stream.disconnect()
+
+
 def write_recording(path: Path, results: Any, video: Path | None = None) -> None:
     """Write ``recording.rrd`` of one trial (see the module docstring for what it holds).
 
@@ -317,8 +348,7 @@ def write_recording(path: Path, results: Any, video: Path | None = None) -> None
     series = time_series(results)
     frames = video_frames(video, trial) if video is not None else None
     rec = rr.RecordingStream(APPLICATION_ID, recording_id=f"{trial.session}/{trial.trial_id}")
-    layout = blueprint(series, frames is not None, side_camera(results))
-    rec.save(path, default_blueprint=layout)
+    _save_with_blueprint(rr, rec, path, blueprint(series, frames is not None, side_camera(results)))
     index = [rr.TimeColumn(TIMELINE, duration=trial.time_s)]
     _send_world(rec, index, results)
     for entity, (values, name, colour) in series.items():
