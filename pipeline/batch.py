@@ -72,15 +72,14 @@ OUTPUT_PRELOAD = {
     "video": ["pipeline.report.video", "cv2"],
 }
 STOP_GRACE_S = 2.0  # a worker asked to stop gets this long before it is killed
-# A worker is replaced after this many trials, so that what the plotting and recording libraries
-# keep between trials cannot pile up: the Rerun SDK keeps the blueprint stream of every
-# recording written, with its two threads, until the process ends (pipeline.report.rerun frees
-# the data streams), and a worker writing every output grows by about 1.1 MiB a trial (307 ->
-# 372 MiB over 60 trials here). A fresh worker costs about 2.5 s on its first trial (Rerun and
-# pyarrow imports, the report's figures built): 125 ms a trial when replaced every 20 trials,
-# 50 ms every 50, where the growth stays under 60 MiB (200 copies of the 10-s trial with every
-# output, 2 jobs: 1.37 -> 1.21 s per trial per core).
-TRIALS_PER_WORKER = 50
+# A worker is replaced after this many trials, so that whatever a library keeps between trials
+# cannot pile up over an archive. A process writing every output now stays flat (307 MiB after
+# its first trial, 308-314 MiB over the next 160, 4 threads throughout, since
+# pipeline.report.rerun closes each recording's blueprint stream; it grew by 1.1 MiB and two
+# threads a trial before), while a fresh worker costs
+# about 2.5 s on its first trial (Rerun and pyarrow imports, the report's figures built): 5 ms
+# a trial at 500.
+TRIALS_PER_WORKER = 500
 SIDE_FILES = (".mot", ".vsk", ".mp")  # read by ingestion whichever trial of the folder it is
 VIDEO_FILES = (".mp4", ".avi")
 

@@ -57,6 +57,22 @@ def test_a_crash_and_a_hang_fail_only_their_own_trial(tmp_path) -> None:
     assert not list((tmp_path / "out" / "s1").iterdir())
 
 
+def test_a_worker_is_replaced_after_its_share_of_trials(tmp_path, monkeypatch) -> None:
+    """One job, a worker replaced every 2 trials: 5 trials run on 3 processes in turn, each
+    trial once."""
+    monkeypatch.setattr("pipeline.batch.TRIALS_PER_WORKER", 2)
+    session = tmp_path / "s1"
+    session.mkdir()
+    jobs = {i: TrialJob(session / f"ok{i}.c3d", session, None, False) for i in range(5)}
+    results: dict[int, TrialResult] = {}
+    settings = (tmp_path / "out", {}, [], False, False)
+    run_local(jobs, tmp_path / "out", settings, 1, 10.0, results.__setitem__, misbehaving_task)
+    assert sorted(results) == list(range(5))
+    pids = [results[i].key_results["pid"] for i in range(5)]
+    assert pids[0] == pids[1] != pids[2] == pids[3] != pids[4]
+    assert len(set(pids)) == 3 and os.getpid() not in pids
+
+
 def _walk_session(tmp_path: Path, n: int) -> Path:
     """A session of ``n`` copies of the simulated walk with its static trial."""
     session = tmp_path / "lab" / "sim"
