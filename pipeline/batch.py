@@ -76,9 +76,8 @@ STOP_GRACE_S = 2.0  # a worker asked to stop gets this long before it is killed
 # cannot pile up over an archive. A process writing every output now stays flat (307 MiB after
 # its first trial, 308-314 MiB over the next 160, 4 threads throughout, since
 # pipeline.report.rerun closes each recording's blueprint stream; it grew by 1.1 MiB and two
-# threads a trial before), while a fresh worker costs
-# about 2.5 s on its first trial (Rerun and pyarrow imports, the report's figures built): 5 ms
-# a trial at 500.
+# threads a trial before), while a fresh worker costs about 2.5 s on its first trial (Rerun and
+# pyarrow imports, the report's figures built): 5 ms a trial at 500.
 TRIALS_PER_WORKER = 500
 SIDE_FILES = (".mot", ".vsk", ".mp")  # read by ingestion whichever trial of the folder it is
 VIDEO_FILES = (".mp4", ".avi")

@@ -155,7 +155,8 @@ def test_blueprint_saved_with_the_recording(sim_recording):
 def test_writing_recordings_leaves_no_thread_behind(sim, sim_recording, tmp_path):
     """Each recording's data and blueprint streams are closed once written: a long-lived
     process (a batch worker, a notebook) does not gather threads recording after recording
-    (the SDK's own save left two per recording)."""
+    (the SDK's own save left two per recording). Counted after the fixture's recording, which
+    started the SDK's threads of its own."""
 
     def threads() -> int:
         return len(os.listdir("/proc/self/task"))
