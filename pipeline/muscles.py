@@ -547,8 +547,9 @@ class StaticOptimum:
 def _primal(
     nu: np.ndarray, arms: np.ndarray, w: np.ndarray, fmax: np.ndarray, wr: float, onset: float
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Forces and reserves that minimise the Lagrangian at multipliers ν (KKT, closed form)."""
-    s = np.einsum("njk,nj->nk", arms, nu)
+    """Forces and reserves that minimise the Lagrangian at multipliers ν (KKT, closed form);
+    ``nu`` (n, J) or (n, C, J): C candidate multipliers per frame."""
+    s = np.einsum("njk,n...j->n...k", arms, nu)
     force = np.clip(s / (2.0 * w), 0.0, fmax)
     reserve = np.sign(nu) * np.maximum(np.abs(nu) - 2.0 * wr * onset, 0.0) / (2.0 * wr)
     return force, reserve
@@ -557,7 +558,7 @@ def _primal(
 def _residual(nu, moments, arms, w, fmax, wr, onset):
     """Moment residual M − R F(ν) − R_res(ν) (= −∇D(ν), D the dual function) and the primal."""
     force, reserve = _primal(nu, arms, w, fmax, wr, onset)
-    return moments - np.einsum("njk,nk->nj", arms, force) - reserve, force, reserve
+    return moments - np.einsum("njk,n...k->n...j", arms, force) - reserve, force, reserve
 
 
 LINE_SEARCH_BLOCK = 2048  # frames searched together: temporaries of (frames, 2K + 8, K)
@@ -578,10 +579,7 @@ def _line_search(nu, step, gap, moments, arms, w, fmax, wr, onset):
     def slope(alpha: np.ndarray, i: np.ndarray) -> np.ndarray:
         """φ' at the steps ``alpha`` (n, C) of the frames ``i`` (n,)."""
         trial = nu[i, None, :] + alpha[..., None] * step[i, None, :]  # (n, C, J)
-        s = np.einsum("njk,ncj->nck", arms[i], trial)
-        force = np.clip(s / (2.0 * w), 0.0, fmax)
-        reserve = np.sign(trial) * np.maximum(np.abs(trial) - 2.0 * wr * onset, 0.0) / (2.0 * wr)
-        g = moments[i, None, :] - np.einsum("njk,nck->ncj", arms[i], force) - reserve
+        g, _, _ = _residual(trial, moments[i, None, :], arms[i], w, fmax, wr, onset)
         return -(g * step[i, None, :]).sum(axis=-1)
 
     alpha = np.ones(len(nu))
