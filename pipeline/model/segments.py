@@ -1,0 +1,35 @@
+"""Anatomical segment frames of the 3-D lower-body model (Plug-in Gait, CGM 1.0; METHODS §17,
+DESIGN §7): the one shape in which the model's kinematics hand its segments to its kinetics."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+#: The model's segments, proximal to distal, each side's after the pelvis.
+SEGMENTS_3D = ("pelvis", "r_femur", "r_tibia", "r_foot", "l_femur", "l_tibia", "l_foot")
+
+
+@dataclass(frozen=True)
+class SegmentFrame:
+    """One segment's anatomical frame at every frame of a trial, in the laboratory frame (m).
+
+    ``origin`` is (n, 3): the segment's origin where Plug-in Gait places it (the point of its
+    ``*O`` bone output, e.g. ``LFEO``). ``axes`` is (n, 3, 3), ``axes[i, :, k]`` the k-th unit
+    axis at frame i, so that ``axes[i]`` rotates segment coordinates into the laboratory's:
+    x anterior, y to the left of the segment, z proximal (along the segment, from its distal
+    towards its proximal joint), Plug-in Gait's naming for both sides. Frames where a defining
+    marker is missing are NaN.
+    """
+
+    origin: np.ndarray
+    axes: np.ndarray
+
+    def __post_init__(self) -> None:
+        n = self.origin.shape[0]
+        if self.origin.shape != (n, 3) or self.axes.shape != (n, 3, 3):
+            raise ValueError(
+                f"segment frame shapes {self.origin.shape} and {self.axes.shape}: "
+                "expected (n, 3) and (n, 3, 3)"
+            )
