@@ -14,7 +14,7 @@ import dataclasses
 
 import numpy as np
 import pytest
-from conftest import shared_path
+from conftest import reference_module, shared_path
 
 from pipeline.config import Settings, load_config
 from pipeline.errors import TrialError
@@ -417,3 +417,128 @@ def test_vicon_swing_moments_follow_pig_radii_of_gyration(pig_walk):
         ours = smoothed(result.moment_Nm["r_knee"] / kin.body_mass_kg, trial.point_rate_hz)[:, 0]
         rms[label] = r_and_rms(ours[swing], theirs[swing])[1]
     assert rms["pig"] < rms["cm"], (name, rms)
+
+
+# --- OpenSim's 3-D inverse dynamics on the OpenSim example trial -------------------------------
+
+OPENSIM_BODIES = ("pelvis", "femur", "tibia", "talus", "calcn", "toes")
+#: OpenSim coordinate of each joint's flexion and the sign that turns its generalized force
+#: into Plug-in Gait's X (hip_flexion and ankle_angle are + in flexion and dorsiflexion,
+#: knee_angle + in extension: the model's coordinate definitions).
+OPENSIM_FLEXION = {
+    "hip": ("hip_flexion", -1.0),
+    "knee": ("knee_angle", 1.0),
+    "ankle": ("ankle_angle", -1.0),
+}
+OPENSIM_HZ = 6.0  # the cutoff of OpenSim's ID coordinates, of our kinematics and of both moments
+
+
+def opensim_poses(osim, model_path, ik) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Origin (T, 3) and rotation (T, 3, 3) in ground of every body of a scaled OpenSim model
+    posed at each row of an IK coordinates table (degrees for rotations)."""
+    model = osim.Model(str(model_path))
+    state = model.initSystem()
+    coordinates = model.getCoordinateSet()
+    names = [f"{b}_{s}" for b in OPENSIM_BODIES[1:] for s in "rl"] + ["pelvis"]
+    origins = {b: [] for b in names}
+    rotations = {b: [] for b in names}
+    for _, row in ik.iterrows():
+        for i in range(coordinates.getSize()):
+            c = coordinates.get(i)
+            value = float(row[c.getName()])
+            rotational = c.getMotionType() == osim.Coordinate.Rotational
+            c.setValue(state, np.radians(value) if rotational else value, False)
+        model.realizePosition(state)
+        for b in names:
+            pose = model.getBodySet().get(b).getTransformInGround(state)
+            origins[b].append([pose.p().get(k) for k in range(3)])
+            rotations[b].append([[pose.R().get(i, j) for j in range(3)] for i in range(3)])
+    return {b: (np.array(origins[b]), np.array(rotations[b])) for b in names}
+
+
+def opensim_frames(poses, time_s):
+    """Plug-in Gait-named frames and joint centres from OpenSim's bodies (x forward, y up, z
+    right): femur, tibia, pelvis (x, −z, y); foot from the calcaneus (y, −z, −x: up, left, from
+    the toes back). Hip, knee and ankle at the femur, tibia and talus origins (the joints'
+    child frames), the toe at the toes' origin (the MTP joint)."""
+
+    def pig(rotation, foot=False):
+        x, y, z = (rotation[:, :, k] for k in range(3))
+        return np.stack((y, -z, -x) if foot else (x, -z, y), axis=-1)
+
+    frames = {"pelvis": SegmentFrame(poses["pelvis"][0], pig(poses["pelvis"][1]))}
+    for s in "rl":
+        frames[f"{s}_femur"] = SegmentFrame(poses[f"tibia_{s}"][0], pig(poses[f"femur_{s}"][1]))
+        frames[f"{s}_tibia"] = SegmentFrame(poses[f"talus_{s}"][0], pig(poses[f"tibia_{s}"][1]))
+        frames[f"{s}_foot"] = SegmentFrame(poses[f"toes_{s}"][0], pig(poses[f"calcn_{s}"][1], True))
+    centres = JointCentres(
+        time_s=time_s,
+        **{
+            f"{s}_{j}": poses[f"{b}_{s}"][0]
+            for s in "rl"
+            for j, b in (("hjc", "femur"), ("kjc", "tibia"), ("ajc", "talus"))
+        },
+        head_top=np.full((len(time_s), 3), np.nan),
+        toe={s: poses[f"toes_{s}"][0] for s in "rl"},
+    )
+    return frames, centres
+
+
+@pytest.mark.shared
+def test_opensim_walk_sagittal_moments_follow_opensim_inverse_dynamics(tmp_path):
+    """OpenSim reference (issue 22 must-show, r ≥ 0.95): OpenSim 4's InverseDynamicsTool on the
+    gait2354 model scaled to subject01, its IK coordinates and the GRF our pipeline exports
+    (opensim/grf.mot, external_loads.xml), against our 3-D kinetics of the same trial (mass 72.6
+    kg, OpenSim's scale setup) with our plate loads per foot. Our segment frames here are
+    OpenSim's own bodies posed by its IK, renamed to Plug-in Gait's axes (the 3-D model's
+    frames for this cluster-marker trial are the kinematics' work): the test isolates the
+    kinetics, as the Vicon tests do with Vicon's bones; our segment parameters stay Dempster's.
+    Both moments and the coordinates low-passed at 6 Hz; over every frame both exist.
+    Measured r (RMS N·m/kg), right / left: hip 0.979 (0.066) / 0.987 (0.053), knee 0.992
+    (0.053) / 0.992 (0.048), ankle 1.000 (0.024) / 0.999 (0.021)."""
+    import types
+
+    from pipeline.io.mot import read_mot
+    from pipeline.model.trial import Sourced
+    from pipeline.report.opensim import write_opensim
+
+    osim = reference_module("opensim")
+    folder = shared_path("opensim_gait2354")
+    trial = load_trial(folder / "subject01_walk1.trc", Settings.from_config(load_config()))
+    trial.subject["mass_kg"] = Sourced(72.6, "OpenSim scale setup")
+    exported = write_opensim(tmp_path, types.SimpleNamespace(trial=trial, centres=None))
+    assert "external_loads.xml" in exported
+    ik_path = folder / "subject01_walk1_ik_gait2354.mot"
+    model = osim.Model(str(folder / "subject01_simbody.osim"))  # kept alive while the tool runs
+    tool = osim.InverseDynamicsTool()
+    tool.setModel(model)
+    tool.setCoordinatesFileName(str(ik_path))
+    tool.setExternalLoadsFileName(str(tmp_path / "external_loads.xml"))
+    tool.setLowpassCutoffFrequency(OPENSIM_HZ)
+    tool.setStartTime(float(trial.time_s[0]))
+    tool.setEndTime(float(trial.time_s[-1]))
+    tool.setResultsDir(str(tmp_path))
+    tool.setOutputGenForceFileName("inverse_dynamics.sto")
+    excluded = osim.ArrayStr()
+    excluded.append("Muscles")
+    tool.setExcludedForces(excluded)
+    assert tool.run()
+    reference, _ = read_mot(tmp_path / "inverse_dynamics.sto")
+    ik, _ = read_mot(ik_path)
+    np.testing.assert_allclose(ik["time"].to_numpy(), trial.time_s, atol=1e-6)
+    frames, centres = opensim_frames(
+        opensim_poses(osim, folder / "subject01_simbody.osim", ik), trial.time_s
+    )
+    kin = trial_kinetics_3d(trial, centres, frames, OPENSIM_HZ)
+    for side in "rl":
+        for joint, (coordinate, sign) in OPENSIM_FLEXION.items():
+            ours = signals.butterworth(
+                kin.moment_Nm[f"{side}_{joint}"][:, 0], trial.point_rate_hz, OPENSIM_HZ, 2
+            ).x
+            theirs = sign * np.interp(
+                trial.time_s,
+                reference["time"].to_numpy(),
+                reference[f"{coordinate}_{side}_moment"].to_numpy(),
+            )
+            r, rms = r_and_rms(ours, theirs)
+            assert r >= 0.95, (side, joint, r, rms / kin.body_mass_kg)
