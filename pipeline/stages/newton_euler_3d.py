@@ -47,6 +47,9 @@ from . import signals
 #: Joints of a leg from the ground up, each with its distal and proximal segment.
 JOINTS_3D = (("ankle", "foot", "tibia"), ("knee", "tibia", "femur"), ("hip", "femur", "pelvis"))
 
+#: Each leg segment's proximal joint and distal point, between which its COM lies.
+SEGMENT_ENDS_3D = {"foot": ("ankle", "toe"), "tibia": ("knee", "ankle"), "femur": ("hip", "knee")}
+
 #: Plug-in Gait's moment components (X, Y, Z) for the right side: the axis of the distal
 #: segment's frame (0 x, 1 y, 2 z) and its sign. The left side negates Y and Z (mirror).
 PIG_MOMENT_AXES = {
@@ -56,8 +59,6 @@ PIG_MOMENT_AXES = {
 }
 #: Plug-in Gait's signs of the joint force along the distal segment's x, y, z (both sides).
 PIG_FORCE_SIGNS = {"hip": (1.0, 1.0, 1.0), "knee": (1.0, 1.0, 1.0), "ankle": (-1.0, 1.0, -1.0)}
-
-_JOINT_CENTRE = {"hip": "hjc", "knee": "kjc", "ankle": "ajc"}
 
 
 @dataclass
@@ -149,6 +150,34 @@ def _pig_components(side: str, joint: str, moment_local: np.ndarray) -> np.ndarr
     )
 
 
+def proximal_load_3d(
+    mass_kg: float,
+    inertia_kg_m2: np.ndarray,
+    com_m: np.ndarray,
+    com_acceleration_m_s2: np.ndarray,
+    omega_rad_s: np.ndarray,
+    alpha_rad_s2: np.ndarray,
+    proximal_m: np.ndarray,
+    distal_m: np.ndarray,
+    distal_force_N: np.ndarray,
+    distal_moment_Nm: np.ndarray,
+    gravity_m_s2: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Newton–Euler for one rigid segment in 3-D, distal → proximal (module docstring; the
+    planar form is METHODS §8.1): from the load the distal neighbour (or the ground) applies at
+    ``distal_m``, the force and moment that act on the segment at ``proximal_m``. All (T, 3)
+    lab vectors but ``inertia_kg_m2`` (T, 3, 3) about the COM and ``gravity_m_s2`` (3,)."""
+    force = mass_kg * (com_acceleration_m_s2 - gravity_m_s2) - distal_force_N
+    moment = (
+        np.einsum("tij,tj->ti", inertia_kg_m2, alpha_rad_s2)
+        + np.cross(omega_rad_s, np.einsum("tij,tj->ti", inertia_kg_m2, omega_rad_s))
+        - distal_moment_Nm
+        - np.cross(distal_m - com_m, distal_force_N)
+        - np.cross(proximal_m - com_m, force)
+    )
+    return force, moment
+
+
 def newton_euler_3d(
     frames: Mapping[str, SegmentFrame],
     centres: JointCentres,
@@ -197,52 +226,44 @@ def newton_euler_3d(
         )
         position = {k: smooth.x[:, 3 * i : 3 * i + 3] for i, k in enumerate(names)}
         acceleration = {k: smooth.ddx[:, 3 * i : 3 * i + 3] for i, k in enumerate(names)}
-        ends = {"foot": ("ankle", "toe"), "tibia": ("knee", "ankle"), "femur": ("hip", "knee")}
         motion = {
-            seg: angular_motion(frames[f"{side}_{seg}"], rate_hz, cutoff_hz, order) for seg in ends
+            seg: angular_motion(frames[f"{side}_{seg}"], rate_hz, cutoff_hz, order)
+            for seg in SEGMENT_ENDS_3D
         }
         dist_force, at, dist_moment, loaded = _ground_load(feet.get(side), n)
         unmeasured = np.zeros(n, dtype=bool) if contact is None else contact[side] & ~loaded
         for joint, seg, proximal in JOINTS_3D:
-            prox_name, dist_name = ends[seg]
-            length = float(
-                np.nanmedian(np.linalg.norm(points[dist_name] - points[prox_name], axis=1))
-            )
+            prox, dist = SEGMENT_ENDS_3D[seg]
+            lengths = np.linalg.norm(points[dist] - points[prox], axis=1)
             params = segments[seg]
-            mass = params.mass_fraction * body_mass_kg
             c = params.com_fraction
-            r_p = position[prox_name]
-            com = r_p + c * (position[dist_name] - r_p)
-            com_acc = acceleration[prox_name] + c * (
-                acceleration[dist_name] - acceleration[prox_name]
-            )
             axes = frames[f"{side}_{seg}"].axes
-            inertia = (
-                axes * params.inertia_kg_m2(body_mass_kg, length)[None, None, :]
-            ) @ np.swapaxes(axes, 1, 2)
-            omega, alpha = motion[seg]
-            f_p = mass * (com_acc - gravity) - dist_force
-            m_p = (
-                np.einsum("tij,tj->ti", inertia, alpha)
-                + np.cross(omega, np.einsum("tij,tj->ti", inertia, omega))
-                - dist_moment
-                - np.cross(at - com, dist_force)
-                - np.cross(r_p - com, f_p)
+            principal = params.inertia_kg_m2(body_mass_kg, float(np.nanmedian(lengths)))
+            f_p, m_p = proximal_load_3d(
+                params.mass_fraction * body_mass_kg,
+                (axes * principal[None, None, :]) @ np.swapaxes(axes, 1, 2),  # R I Rᵀ
+                position[prox] + c * (position[dist] - position[prox]),
+                acceleration[prox] + c * (acceleration[dist] - acceleration[prox]),
+                *motion[seg],
+                position[prox],
+                at,
+                dist_force,
+                dist_moment,
+                gravity,
             )
-            key = f"{side}_{joint}"
             f_p[unmeasured], m_p[unmeasured] = np.nan, np.nan
+            key = f"{side}_{joint}"
             moment_lab[key], force_lab[key] = m_p, f_p
-            local_m = np.einsum("tji,tj->ti", axes, m_p)
-            local_f = np.einsum("tji,tj->ti", axes, f_p)
-            moment[key] = _pig_components(side, joint, local_m)
-            force[key] = local_f * np.asarray(PIG_FORCE_SIGNS[joint])
+            moment[key] = _pig_components(side, joint, np.einsum("tji,tj->ti", axes, m_p))
+            force[key] = np.einsum("tji,tj->ti", axes, f_p) * np.asarray(PIG_FORCE_SIGNS[joint])
             proximal_omega = pelvis_omega if proximal == "pelvis" else motion[proximal][0]
-            if proximal_omega is None:
-                power[key] = np.full(n, np.nan)
-            else:
-                power[key] = rows_dot(m_p, omega - proximal_omega)
+            power[key] = (
+                np.full(n, np.nan)
+                if proximal_omega is None
+                else rows_dot(m_p, motion[seg][0] - proximal_omega)
+            )
             # action–reaction: the segment above takes minus this load at this joint
-            dist_force, dist_moment, at = -f_p, -m_p, r_p
+            dist_force, dist_moment, at = -f_p, -m_p, position[prox]
     return Kinetics3D(
         time_s=np.asarray(centres.time_s, dtype=float),
         moment_Nm=moment,
