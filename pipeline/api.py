@@ -147,7 +147,7 @@ class ProcessedTrial:
             The output folder (``gait run --out``).
         outputs : sequence of str, or str, optional
             What to write besides ``summary.json``: names from ``"csv"``, ``"html"``,
-            ``"rrd"``, ``"video"`` and ``"opensim"`` (or one comma-separated string, as
+            ``"rrd"``, ``"video"``, ``"opensim"`` and ``"c3d"`` (or one comma-separated string, as
             ``gait run --outputs`` takes). Default: ``[report] outputs`` of the configuration.
 
         Returns

@@ -46,7 +46,7 @@ DEFAULT_CONFIG = CONFIG_DIR / "default.toml"
 MARKERSET_DIR = CONFIG_DIR / "markersets"
 
 #: What ``gait run --outputs`` and ``[report] outputs`` may name (written by pipeline.report.write).
-OUTPUTS = ("csv", "html", "rrd", "video", "opensim")
+OUTPUTS = ("csv", "html", "rrd", "video", "opensim", "c3d")
 
 
 @dataclass(frozen=True)

@@ -4,6 +4,11 @@ loaded by OpenSim itself when the ``opensim`` package is importable.
 OpenSim's example trial ``subject01_walk1`` is already in OpenSim's frame (Y up, X forward), so
 its export must give back the original marker coordinates and, up to our GRF low-pass, the
 original ``subject01_walk1_grf.mot``.
+
+The results in OpenSim's terms (``kinematics.mot``, ``inverse_dynamics.sto``) are checked against
+the sign conventions OpenSim documents (``knee_angle`` negative in flexion; hip flexor, knee
+extensor, ankle dorsiflexor moments +), loaded by OpenSim as ``TimeSeriesTable``s, and compared
+with OpenSim's own inverse dynamics of the OpenSim trial, run in the test from the exported loads.
 """
 
 from __future__ import annotations
@@ -28,13 +33,30 @@ def sim(stage_cache):  # noqa: F811
 @pytest.fixture(scope="module")
 def sim_export(sim, tmp_path_factory):
     folder = tmp_path_factory.mktemp("osim") / "opensim"
-    assert write_opensim(folder, sim) == ["markers.trc", "grf.mot", "external_loads.xml"]
+    written = ["markers.trc", "grf.mot", "external_loads.xml", "kinematics.mot"]
+    assert write_opensim(folder, sim) == [*written, "inverse_dynamics.sto"]
     return folder
 
 
 @pytest.fixture(scope="module")
 def osim_walk(stage_cache):  # noqa: F811
     return trial_results(shared_path("opensim_gait2354", "subject01_walk1.trc"), stage_cache)
+
+
+OPENSIM_MASS_KG = 72.6  # PROVENANCE.md of opensim_gait2354: the subject's mass in OpenSim's model
+
+
+@pytest.fixture(scope="module")
+def osim_walk_kinetics(tmp_path_factory):
+    """The OpenSim trial with its mass (so that it has dynamics), written with the csv and
+    opensim outputs."""
+    import pipeline
+
+    trial = pipeline.process(
+        shared_path("opensim_gait2354", "subject01_walk1.trc"),
+        subject={"mass_kg": OPENSIM_MASS_KG},
+    )
+    return trial.write(tmp_path_factory.mktemp("osim_id"), outputs="csv,opensim")
 
 
 @pytest.fixture(scope="module")
@@ -157,3 +179,105 @@ def test_opensim_loads_the_exports(osim_export):
     ref, _ = read_mot(shared_path("opensim_gait2354", "subject01_walk1_grf.mot"))
     row = ref.iloc[(ref["time"] - 0.6).abs().argmin()]
     assert force.get(1) == pytest.approx(row["1_ground_force_vy"], abs=8.0)
+
+
+def test_results_carry_opensim_names_and_signs(sim, sim_export):
+    """Analytic (the sign conventions): kinematics.mot has gait10dof18musc's coordinates in
+    degrees, knee_angle = −knee flexion, hip flexion and dorsiflexion as they are, pelvis_tilt
+    = −(anterior tilt); inverse_dynamics.sto has hip_flexion_r_moment = −(hip extensor moment),
+    knee extensor + on both sides, ankle_angle_r_moment = −(plantarflexor moment)."""
+    import pandas as pd
+
+    kin, header = read_mot(sim_export / "kinematics.mot")
+    assert header["in_degrees"] is True
+    assert list(kin.columns) == [
+        "time",
+        "pelvis_tilt",
+        "pelvis_tx",
+        "pelvis_ty",
+        "hip_flexion_r",
+        "knee_angle_r",
+        "ankle_angle_r",
+        "hip_flexion_l",
+        "knee_angle_l",
+        "ankle_angle_l",
+        "lumbar_extension",
+    ]
+    ours = pd.DataFrame(sim.kinematics.columns())
+    np.testing.assert_allclose(kin["time"], sim.trial.time_s, atol=1e-9)
+    for side in ("r", "l"):
+        np.testing.assert_allclose(
+            kin[f"knee_angle_{side}"], -ours[f"{side}_knee_flexion_deg"], atol=1e-6
+        )
+        np.testing.assert_allclose(
+            kin[f"hip_flexion_{side}"], ours[f"{side}_hip_flexion_deg"], atol=1e-6
+        )
+        np.testing.assert_allclose(
+            kin[f"ankle_angle_{side}"], ours[f"{side}_ankle_dorsiflexion_deg"], atol=1e-6
+        )
+    np.testing.assert_allclose(kin["pelvis_tilt"], -ours["pelvis_tilt_deg"], atol=1e-6)
+    hips = (sim.centres.point("r_hjc") + sim.centres.point("l_hjc")) / 2
+    np.testing.assert_allclose(kin["pelvis_tx"], hips[:, 0], atol=1e-9)  # lab +X is the walk
+    np.testing.assert_allclose(kin["pelvis_ty"], hips[:, 2], atol=1e-9)  # lab +Z is up
+    moments, header = read_mot(sim_export / "inverse_dynamics.sto")
+    assert header["in_degrees"] is False
+    dyn = pd.DataFrame(sim.dynamics.dynamics.columns())
+    for side in ("r", "l"):
+        np.testing.assert_allclose(
+            moments[f"hip_flexion_{side}_moment"], -dyn[f"{side}_hip_moment_Nm"], atol=1e-6
+        )
+        np.testing.assert_allclose(
+            moments[f"knee_angle_{side}_moment"], dyn[f"{side}_knee_moment_Nm"], atol=1e-6
+        )
+        np.testing.assert_allclose(
+            moments[f"ankle_angle_{side}_moment"], -dyn[f"{side}_ankle_moment_Nm"], atol=1e-6
+        )
+
+
+def test_opensim_reads_the_results_as_time_series_tables(sim, sim_export):
+    """Reference: OpenSim's own reader (``TimeSeriesTable``) takes both files, with the
+    columns and values written."""
+    osim = reference_module("opensim")
+    kin = osim.TimeSeriesTable(str(sim_export / "kinematics.mot"))
+    assert kin.getNumRows() == sim.trial.n_frames
+    assert "knee_angle_r" in list(kin.getColumnLabels())
+    assert kin.getTableMetaDataAsString("inDegrees") == "yes"
+    knee = np.array(kin.getDependentColumn("knee_angle_r").to_numpy())
+    np.testing.assert_allclose(knee, -sim.kinematics.columns()["r_knee_flexion_deg"], atol=1e-6)
+    moments = osim.TimeSeriesTable(str(sim_export / "inverse_dynamics.sto"))
+    hip = np.array(moments.getDependentColumn("hip_flexion_r_moment").to_numpy())
+    ours = -sim.dynamics.dynamics.columns()["r_hip_moment_Nm"]
+    np.testing.assert_allclose(hip, ours, atol=1e-6, equal_nan=True)
+
+
+def test_hip_moment_follows_opensim_inverse_dynamics(osim_walk_kinetics, tmp_path):
+    """Reference: OpenSim 4.6's InverseDynamicsTool on the scaled gait10dof18musc model, with
+    the trial's OpenSim IK (``subject01_walk1_ik_gait10dof18musc.mot``, shared data) and our
+    exported ``external_loads.xml`` (so both use the same loads), muscles excluded and the
+    coordinates low-passed at 6 Hz as in OpenSim's example setup. The issue's target: our
+    hip_flexion_r_moment against OpenSim's has r ≥ 0.9 (the knee and ankle are held too)."""
+    osim = reference_module("opensim")
+    model = osim.Model(str(shared_path("opensim_gait2354", "gait10dof18musc_subject01.osim")))
+    tool = osim.InverseDynamicsTool()
+    tool.setModel(model)
+    tool.setCoordinatesFileName(
+        str(shared_path("opensim_gait2354", "subject01_walk1_ik_gait10dof18musc.mot"))
+    )
+    tool.setExternalLoadsFileName(str(osim_walk_kinetics / "opensim" / "external_loads.xml"))
+    tool.setLowpassCutoffFrequency(6.0)
+    excluded = osim.ArrayStr()
+    excluded.append("Muscles")
+    tool.setExcludedForces(excluded)
+    tool.setStartTime(0.0)
+    tool.setEndTime(2.5)
+    tool.setResultsDir(str(tmp_path))
+    tool.setOutputGenForceFileName("opensim_id.sto")
+    assert tool.run()
+    theirs, _ = read_mot(tmp_path / "opensim_id.sto")
+    ours, _ = read_mot(osim_walk_kinetics / "opensim" / "inverse_dynamics.sto")
+    for column in ("hip_flexion_r_moment", "knee_angle_r_moment", "ankle_angle_r_moment"):
+        mine = ours[column].to_numpy()
+        reference = np.interp(ours["time"], theirs["time"], theirs[column])
+        valid = np.isfinite(mine)
+        assert valid.mean() > 0.9
+        assert np.corrcoef(mine[valid], reference[valid])[0, 1] >= 0.9, column

@@ -28,6 +28,8 @@ from .c3d_check import (
     check_c3d,
 )
 
+#: POINT parameters that list the labels of one point type (C3D User Guide, "POINT:TYPE_GROUPS").
+POINT_TYPE_LISTINGS = ("ANGLES", "FORCES", "MOMENTS", "POWERS", "SCALARS", "REACTIONS")
 _UNIT_TO_M = {"mm": 1e-3, "cm": 1e-2, "m": 1.0, "dm": 0.1, "in": 0.0254, "inch": 0.0254}
 
 
@@ -61,6 +63,22 @@ class C3DFile:
     def param(self, group: str, name: str, default: Any = None) -> Any:
         """A parameter's value, or ``default`` when the group or parameter is absent."""
         return self.parameters.get(group, {}).get(name, default)
+
+    @property
+    def model_outputs(self) -> set[str]:
+        """Labels of points that are a model's outputs, not markers: those listed under the
+        point types of POINT:TYPE_GROUPS (Vicon: ANGLES, FORCES, MOMENTS, POWERS; the C3D
+        guide adds SCALARS, REACTIONS) and those a results.c3d of ours added
+        (``GAIT_PIPELINE:POINTS``, :mod:`pipeline.report.c3d_results`)."""
+        listings = set(_text_list(self.param("POINT", "TYPE_GROUPS"))) | set(POINT_TYPE_LISTINGS)
+        outputs = {label for name in listings for label in _text_list(self.param("POINT", name))}
+        return outputs | set(_text_list(self.param("GAIT_PIPELINE", "POINTS")))
+
+    def marker_columns(self) -> tuple[list[str], np.ndarray]:
+        """The labels and points (T, N, 3) of the markers: every point but :attr:`model_outputs`."""
+        outputs = self.model_outputs
+        kept = [i for i, label in enumerate(self.labels) if label not in outputs]
+        return [self.labels[i] for i in kept], self.points[:, kept]
 
 
 def unit_to_metres(unit: str, trial: str) -> float:
@@ -125,6 +143,25 @@ def _parse(path: Path, patches: tuple[tuple[int, bytes], ...]) -> Any:
         return ezc3d.c3d(str(copy))
 
 
+def _checked_parse(path: Path) -> tuple[Any, tuple[str, ...]]:
+    """ezc3d's parse after :func:`.c3d_check.check_c3d`, and the check's notes; any failure is
+    a one-line :class:`TrialError`."""
+    try:
+        checked = check_c3d(path)
+        return _parse(path, checked.patches), checked.notes
+    except C3DRefused as err:
+        raise TrialError(path.name, f"cannot read C3D: {err}") from err
+    except Exception as err:  # ezc3d raises RuntimeError/IOError/ValueError with terse text
+        text = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        raise TrialError(path.name, f"cannot read C3D: {text}") from err
+
+
+def parse_c3d(path: str | Path) -> Any:
+    """The ezc3d document of a file, checked and patched as :func:`read_c3d` reads it (for a
+    writer that copies the file: :mod:`pipeline.report.c3d_results`)."""
+    return _checked_parse(Path(path))[0]
+
+
 def read_c3d(path: str | Path) -> C3DFile:
     """Read a C3D file; any reader failure becomes a one-line :class:`TrialError`.
 
@@ -133,14 +170,7 @@ def read_c3d(path: str | Path) -> C3DFile:
     parameters' do not is followed (in a patched copy), with a note in :attr:`C3DFile.notes`.
     """
     path = Path(path)
-    try:
-        checked = check_c3d(path)
-        raw = _parse(path, checked.patches)
-    except C3DRefused as err:
-        raise TrialError(path.name, f"cannot read C3D: {err}") from err
-    except Exception as err:  # ezc3d raises RuntimeError/IOError/ValueError with terse text
-        text = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-        raise TrialError(path.name, f"cannot read C3D: {text}") from err
+    raw, notes = _checked_parse(path)
 
     params = {
         _clean_text(group): {
@@ -196,5 +226,5 @@ def read_c3d(path: str | Path) -> C3DFile:
         analogs=analogs,
         analog_units=analog_units,
         parameters=params,
-        notes=checked.notes,
+        notes=notes,
     )

@@ -18,6 +18,16 @@ the ``1_`` prefix. OpenSim cannot read empty values, so in swing the force and t
 foot carries no load) and the point holds the nearest COP of a contact (the arrows then do not
 jump to the origin in the GUI). ``external_loads.xml`` applies the first set to ``calcn_r`` and
 the second to ``calcn_l``, both expressed in ground (OpenSim 4 ``ExternalLoads``).
+
+The results in OpenSim's terms (METHODS §19), for overlaying on OpenSim's own IK and ID:
+``kinematics.mot`` has the coordinates of the planar gait10dof18musc model that the planar
+model determines, with OpenSim's names and signs (every rotation counter-clockwise about
+ground's +Z seen from the right, :data:`COORDINATES`), degrees (``inDegrees=yes``) and metres;
+``inverse_dynamics.sto`` the joint moments as ``<coordinate>_moment`` in N·m with OpenSim's
+signs (hip flexor +, knee extensor +, ankle dorsiflexor +: the generalised force along each
+coordinate). The zero of each angle is the planar model's (the pelvis from its markers, the
+foot heel → toe), not the scaled OpenSim model's: the offsets are measured in the README's table.
+Samples the pipeline could not compute are ``nan``.
 """
 
 from __future__ import annotations
@@ -127,10 +137,88 @@ def external_loads_xml(datafile: str, name: str = "external_loads") -> ET.Elemen
     return tree
 
 
-def write_opensim(folder: Path, results: StageResults) -> list[str]:
+#: gait10dof18musc coordinate → (kinematics.csv column, sign): pelvis tilt is anterior + in the
+#: pipeline and counter-clockwise (posterior) + in OpenSim; the knee is negative in flexion.
+COORDINATES = {
+    "pelvis_tilt": ("pelvis_tilt_deg", -1.0),
+    **{
+        f"{joint}_{side}": (f"{side}_{column}", sign)
+        for side in ("r", "l")
+        for joint, column, sign in (
+            ("hip_flexion", "hip_flexion_deg", 1.0),
+            ("knee_angle", "knee_flexion_deg", -1.0),
+            ("ankle_angle", "ankle_dorsiflexion_deg", 1.0),
+        )
+    },
+}
+#: ``inverse_dynamics.sto`` column → (dynamics.csv column, sign) (DESIGN §3: hip extensor +,
+#: knee extensor +, ankle plantarflexor +; OpenSim: flexor, extensor, dorsiflexor +).
+MOMENTS = {
+    f"{joint}_{side}_moment": (f"{side}_{ours}_moment_Nm", sign)
+    for side in ("r", "l")
+    for joint, ours, sign in (
+        ("hip_flexion", "hip", -1.0),
+        ("knee_angle", "knee", 1.0),
+        ("ankle_angle", "ankle", -1.0),
+    )
+}
+#: gait10dof18musc's column order in its IK output.
+COORDINATE_ORDER = (
+    "pelvis_tilt",
+    "pelvis_tx",
+    "pelvis_ty",
+    "hip_flexion_r",
+    "knee_angle_r",
+    "ankle_angle_r",
+    "hip_flexion_l",
+    "knee_angle_l",
+    "ankle_angle_l",
+    "lumbar_extension",
+)
+
+
+def kinematics_table(
+    trial: Trial, tables: dict[str, dict[str, np.ndarray]]
+) -> dict[str, np.ndarray]:
+    """The ``kinematics.mot`` columns from ``kinematics.csv`` and ``joint_centres.csv``.
+
+    ``pelvis_tx``/``ty``: the hips' midpoint in OpenSim's frame (m). ``lumbar_extension``: the
+    HAT (hips → head top) against the pelvis, counter-clockwise +: the HAT's absolute angle less
+    the upright 90°, less the OpenSim pelvis tilt.
+    """
+    kinematics, centres = tables["kinematics.csv"], tables.get("joint_centres.csv", {})
+    columns: dict[str, np.ndarray] = {"time": trial.time_s}
+    for name, (column, sign) in COORDINATES.items():
+        columns[name] = sign * kinematics[column]
+    if "r_hjc_x_m" in centres:
+        hips = np.stack(
+            [(centres[f"r_hjc_{a}_m"] + centres[f"l_hjc_{a}_m"]) / 2 for a in "xyz"], axis=1
+        )
+        pelvis = to_opensim(hips, trial)
+        columns["pelvis_tx"], columns["pelvis_ty"] = pelvis[:, 0], pelvis[:, 1]
+    columns["lumbar_extension"] = kinematics["hat_angle_deg"] - 90.0 - columns["pelvis_tilt"]
+    return {"time": columns["time"]} | {n: columns[n] for n in COORDINATE_ORDER if n in columns}
+
+
+def moments_table(trial: Trial, dynamics: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The ``inverse_dynamics.sto`` columns from ``dynamics.csv`` (N·m, OpenSim signs)."""
+    return {"time": trial.time_s} | {
+        name: sign * dynamics[column] for name, (column, sign) in MOMENTS.items()
+    }
+
+
+def write_opensim(
+    folder: Path, results: StageResults, tables: dict[str, dict[str, np.ndarray]] | None = None
+) -> list[str]:
     """Write ``folder/markers.trc`` and, when the trial has foot loads, ``grf.mot`` and
-    ``external_loads.xml``; returns the names of the files written."""
+    ``external_loads.xml``; with its kinematics ``kinematics.mot`` and with its dynamics
+    ``inverse_dynamics.sto`` (from ``tables``, the trial's CSV tables, computed when not
+    given); returns the names of the files written."""
     trial: Trial = results.trial
+    if tables is None:
+        from .tables import trial_tables
+
+        tables = trial_tables(results, results.analysis)
     folder.mkdir(parents=True, exist_ok=True)
     labels, points = marker_table(results)
     written = []
@@ -145,4 +233,16 @@ def write_opensim(folder: Path, results: StageResults) -> list[str]:
             folder / "external_loads.xml", encoding="UTF-8", xml_declaration=True
         )
         written += ["grf.mot", "external_loads.xml"]
+    if "kinematics.csv" in tables:
+        write_mot(
+            folder / "kinematics.mot",
+            kinematics_table(trial, tables),
+            "kinematics",
+            in_degrees=True,
+        )
+        written.append("kinematics.mot")
+    if "dynamics.csv" in tables:
+        table = moments_table(trial, tables["dynamics.csv"])
+        write_mot(folder / "inverse_dynamics.sto", table, "Inverse Dynamics", in_degrees=False)
+        written.append("inverse_dynamics.sto")
     return written

@@ -2,9 +2,9 @@
 
 :class:`TrialOutputs` is the one place that decides what a run writes (DESIGN §4):
 ``summary.json`` always, the CSV tables with ``csv``; the HTML report, the Rerun recording, the
-video and the OpenSim exports with their output names. The batch writes a trial's folder with it
-(:func:`write_outputs`) and the Python API (:mod:`pipeline.api`) shows the same tables and
-summary before, or without, writing them.
+video, the OpenSim exports and ``results.c3d`` with their output names. The batch writes a
+trial's folder with it (:func:`write_outputs`) and the Python API (:mod:`pipeline.api`) shows
+the same tables and summary before, or without, writing them.
 """
 
 from __future__ import annotations
@@ -42,10 +42,17 @@ class TrialOutputs:
     def write(self, folder: Path, outputs: list[str]) -> None:
         """Write every requested output into ``folder`` (which exists and is empty)."""
         results = self.results
+        tables = self.tables()
         if "csv" in outputs:
-            for name, columns in self.tables().items():
+            for name, columns in tables.items():
                 write_csv(folder / name, columns)
         summary = self.summary()
+        if "c3d" in outputs:
+            from .c3d_results import write_results_c3d
+
+            reason = write_results_c3d(folder / "results.c3d", results, tables)
+            if reason is not None:  # the trial keeps its other outputs (DESIGN §4)
+                summary["outputs_not_written"] = {"results.c3d": reason}
         write_summary(folder / "summary.json", summary)
         if "html" in outputs:
             from .html import write_report
@@ -68,7 +75,7 @@ class TrialOutputs:
         if "opensim" in outputs:
             from .opensim import write_opensim
 
-            write_opensim(folder / "opensim", results)
+            write_opensim(folder / "opensim", results, tables)
 
 
 def write_outputs(folder: Path, results: Any, outputs: list[str]) -> None:

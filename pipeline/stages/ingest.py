@@ -294,9 +294,10 @@ def _load_c3d(path: Path, settings: Settings, session_dir: Path, is_static: bool
     quality = QualityLog()
     for note in c3d.notes:
         quality.add("c3d_header", note)
+    labels, points = c3d.marker_columns()  # without model outputs (Vicon's, or ours read back)
     m = _marker_stage(
-        c3d.labels,
-        c3d.points * c3d.point_scale_m,
+        labels,
+        points * c3d.point_scale_m,
         c3d.time_s,
         c3d.point_rate_hz,
         settings.ingest,
