@@ -170,6 +170,23 @@ def test_lab_frame_of_a_sagittal_vector_has_nan_where_a_component_is_missing():
     assert point_values(components, {}, rotation, 1.0) is None  # the model did not run
 
 
+def test_a_label_is_written_from_the_first_model_that_ran():
+    """Analytic: a label with rows from a 3-D table before the planar one takes all its
+    components from the 3-D table when the trial has it, and from the planar one otherwise
+    (never a mix)."""
+    rows = [
+        c3d_results.Component("RKneeAngles", "angle", k, "kinematics_3d.csv", f"k{k}")
+        for k in range(3)
+    ] + [c3d_results.Component("RKneeAngles", "angle", 0, "kinematics.csv", "flexion")]
+    planar = {"kinematics.csv": {"flexion": np.array([10.0])}}
+    three_d = {"kinematics_3d.csv": {f"k{k}": np.array([20.0 + k]) for k in range(3)}}
+    np.testing.assert_array_equal(
+        point_values(rows, planar | three_d, np.eye(3), 1.0), [[20.0], [21.0], [22.0]]
+    )
+    values = point_values(rows, planar, np.eye(3), 1.0)
+    assert values[0, 0] == 10.0 and np.isnan(values[1:]).all()
+
+
 def test_flatfoot_keeps_every_vicon_label_and_sample(flatfoot_c3d):
     """Vicon's PiG FlatFoot-Full (a float file): every original label, point sample, residual,
     analog sample and event unchanged (Vicon's RKneeAngles among them); ours under the

@@ -18,8 +18,10 @@ its POINT:SCALE). A TRC input is made into a C3D: its markers in the TRC's units
 - **The joint centres and the head top** (``LHJC`` … ``HeadTop``, POINT:UNITS, lab frame) and the
   **GRF estimated from kinematics** (``LEstimatedGRF``, N/kg, lab frame).
 
-Which column goes where is the table :data:`PLANAR_POINTS` (one :class:`Component` a row): the
-3-D model's points are rows of the same kind read from ``kinematics_3d.csv``. A component no row
+Which column goes where is the table :data:`RESULT_POINTS` (one :class:`Component` a row): the
+3-D model's rows (:data:`THREE_D_POINTS`, from ``kinematics_3d.csv`` and ``dynamics_3d.csv``)
+before the planar model's (:data:`PLANAR_POINTS`), so that a label is written from the 3-D model
+when it ran and from the planar model otherwise (:func:`source_table`). A component no row
 fills is NaN (never 0); a point's residual is 0 where any of its components has a value and −1
 where none has (a residual belongs to the whole point, METHODS §19).
 
@@ -40,7 +42,7 @@ from typing import Any
 
 import numpy as np
 
-from ..io.c3d import parse_c3d
+from ..io.c3d import parse_c3d, unit_to_metres
 from ..io.trc import read_trc
 from ..model.results import StageResults
 from ..model.trial import Trial
@@ -140,6 +142,50 @@ PLANAR_POINTS: tuple[Component, ...] = (
     ),
 )
 
+#: The 3-D model's outputs (DESIGN §7: Plug-in Gait's components and signs, so every sign is +),
+#: from ``kinematics_3d.csv`` and ``dynamics_3d.csv``; a trial without them skips these rows.
+THREE_D_POINTS: tuple[Component, ...] = (
+    *(
+        Component(
+            f"{S}{joint.title()}Angles",
+            "angle",
+            k,
+            "kinematics_3d.csv",
+            f"{s}_{joint}_angle_{a}_deg",
+        )
+        for s, S in _sides()
+        for joint in ("pelvis", "hip", "knee", "ankle")
+        for k, a in enumerate("xyz")
+    ),
+    *(
+        Component(
+            f"{S}FootProgressAngles", "angle", 2, "kinematics_3d.csv", f"{s}_foot_progression_deg"
+        )
+        for s, S in _sides()
+    ),
+    *(
+        Component(
+            f"{S}{joint.title()}Moment",
+            "moment",
+            k,
+            "dynamics_3d.csv",
+            f"{s}_{joint}_moment_{a}_Nm",
+        )
+        for s, S in _sides()
+        for joint in ("hip", "knee", "ankle")
+        for k, a in enumerate("xyz")
+    ),
+    *(
+        Component(
+            f"{S}{joint.title()}Power", "power", 2, "dynamics_3d.csv", f"{s}_{joint}_power_3d_W"
+        )
+        for s, S in _sides()
+        for joint in ("hip", "knee", "ankle")
+    ),
+)
+#: Every point of results.c3d: the 3-D model's rows first, so that they win where they exist.
+RESULT_POINTS = (*THREE_D_POINTS, *PLANAR_POINTS)
+
 
 class C3DNotWritten(Exception):
     """The trial gets no results.c3d; the message says why, in the user's terms."""
@@ -157,6 +203,14 @@ def unit_factor(kind: str, mass_kg: float | None, metres_per_unit: float) -> flo
     return (1000.0 if kind == "moment" else 1.0) / mass_kg
 
 
+def source_table(
+    components: list[Component], tables: dict[str, dict[str, np.ndarray]]
+) -> str | None:
+    """The table a point is written from: the first, in row order, that the trial has a column
+    of (the 3-D model's rows, put first, win over the planar ones); None when it has none."""
+    return next((c.table for c in components if c.column in tables.get(c.table, {})), None)
+
+
 def point_values(
     components: list[Component],
     tables: dict[str, dict[str, np.ndarray]],
@@ -164,12 +218,16 @@ def point_values(
     factor: float,
 ) -> np.ndarray | None:
     """The (3, T) values of one point from its components, or None when none of their columns
-    exists (the model that would give them did not run)."""
-    found = [
-        (c, tables[c.table][c.column]) for c in components if c.column in tables.get(c.table, {})
-    ]
-    if not found:
+    exists (the model that would give them did not run); all from :func:`source_table`.
+    """
+    table = source_table(components, tables)
+    if table is None:
         return None
+    found = [
+        (c, tables[table][c.column])
+        for c in components
+        if c.table == table and c.column in tables[table]
+    ]
     n = len(found[0][1])
     values = np.full((3, n), np.nan)
     for component, column in found:
@@ -199,8 +257,9 @@ def _parameter(document: Any, group: str, name: str) -> Any:
 
 
 def _point_labels(document: Any, n: int) -> list[str]:
-    """POINT:LABELS, LABELS2 … as one list of the n stored points (unnamed ones named as our
-    reader names them); LABELS2 … are folded into LABELS."""
+    """POINT:LABELS, LABELS2 … as one list of the n stored points, exactly as ezc3d gives them
+    (our reader trims them; a copy must not), unnamed ones named as our reader names them;
+    LABELS2 … are folded into LABELS."""
     labels: list[str] = []
     point = document["parameters"]["POINT"]
     labels += _text_list(_parameter(document, "POINT", "LABELS"))
@@ -302,7 +361,7 @@ def _list_kinds(document: Any, kinds: dict[str, list[str]]) -> None:
 def results_document(
     results: StageResults,
     tables: dict[str, dict[str, np.ndarray]],
-    points: tuple[Component, ...] = PLANAR_POINTS,
+    points: tuple[Component, ...] = RESULT_POINTS,
 ) -> Any:
     """The ezc3d document of ``results.c3d``; raises :class:`C3DNotWritten` with the reason."""
     trial: Trial = results.trial
@@ -316,8 +375,6 @@ def results_document(
     else:
         document = _document_from_trc(trial)
         units = read_trc(source).units
-    from ..io.c3d import unit_to_metres
-
     metres_per_unit = unit_to_metres(units or "mm", source.name)
     data = document["data"]
     n_points, n_frames = data["points"].shape[1:]
@@ -333,7 +390,7 @@ def results_document(
     grouped: dict[str, list[Component]] = {}
     for component in points:
         grouped.setdefault(component.label, []).append(component)
-    new_labels, new_values, kinds = [], [], {kind: [] for kind in KINDS}
+    new_labels, new_values, new_texts, kinds = [], [], [], {kind: [] for kind in KINDS}
     for label, components in grouped.items():
         kind = components[0].kind
         try:
@@ -346,6 +403,7 @@ def results_document(
         written = own_label(label, taken)
         new_labels.append(written)
         new_values.append(values)
+        new_texts.append(f"gait-pipeline: {source_table(components, tables)}")
         kinds[kind].append(written)
     if not new_labels:
         raise C3DNotWritten("no results to add (no joint centres, kinematics or dynamics)")
@@ -367,9 +425,7 @@ def results_document(
     descriptions = _text_list(_parameter(document, "POINT", "DESCRIPTIONS"))
     descriptions = (descriptions + [""] * n_points)[:n_points]
     document["parameters"]["POINT"]["LABELS"]["value"] = labels + new_labels
-    document.add_parameter(
-        "POINT", "DESCRIPTIONS", descriptions + ["gait-pipeline planar model"] * len(new_labels)
-    )
+    document.add_parameter("POINT", "DESCRIPTIONS", descriptions + new_texts)
     _list_kinds(document, kinds)
     document.add_parameter(OWN_GROUP, "POINTS", new_labels)
     document.add_parameter(OWN_GROUP, "SUFFIX", SUFFIX)
