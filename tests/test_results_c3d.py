@@ -263,6 +263,25 @@ def test_flatfoot_signs_and_frames_match_vicons_outputs(flatfoot_c3d):
             assert np.corrcoef(vicon[ok], ours[ok])[0, 1] > 0.9, joint + quantity
 
 
+def test_ground_reaction_force_is_in_vicons_lab_frame_whatever_the_walking_direction(
+    stage_cache,  # noqa: F811
+    tmp_path,
+):
+    """Vicon's outputs in PiG Motion3_FF, whose subject walks along lab +Y (FlatFoot-Full walks
+    along +X): our GroundReactionForce components are Vicon's lab X, Y, Z within 0.1 N/kg, so
+    the frame is the laboratory's, not the walking direction's."""
+    path = shared_path("btkdata", "PiG", "PiG_Motion3_FF.c3d")
+    results = trial_results(path, stage_cache)
+    assert abs(results.trial.axes.forward[1]) > 0.99
+    document, _ = _written(results, tmp_path)
+    for side in "LR":
+        vicon = _point(document, f"{side}GroundReactionForce")
+        ours = _point(document, f"{side}GroundReactionForce{SUFFIX}")
+        ok = _agree(vicon[2], ours[2])
+        assert ok.sum() > 40
+        assert np.abs(vicon[:, ok] - ours[:, ok]).mean(axis=1).max() <= 0.1
+
+
 def test_integer_file_comes_back_within_its_scale(stage_cache, tmp_path):  # noqa: F811
     """Input file ``others/Gait.c3d`` (integer samples, POINT:SCALE > 0): ezc3d writes floats,
     and every original sample is within one scale step of the stored one."""
