@@ -42,7 +42,7 @@ class TrialOutputs:
     def write(self, folder: Path, outputs: list[str]) -> None:
         """Write every requested output into ``folder`` (which exists and is empty)."""
         results = self.results
-        tables = self.tables()
+        tables = self.tables() if {"csv", "c3d", "opensim"} & set(outputs) else {}
         if "csv" in outputs:
             for name, columns in tables.items():
                 write_csv(folder / name, columns)
