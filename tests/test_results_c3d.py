@@ -357,6 +357,31 @@ def test_reader_does_not_take_model_outputs_for_markers(flatfoot_c3d, tmp_path):
     assert {"RHJC", "HeadTop", "RKneeAngles_gait", "REstimatedGRF"} <= back.model_outputs
 
 
+def test_more_than_255_points_split_their_lists_and_read_back(sim, tmp_path):
+    """C3D parameters hold at most 255 entries (one-byte dimensions): with 21 markers and 300
+    points of ours, the file ezc3d writes reads back with every label, the ANGLES listing split
+    over ANGLES, ANGLES2 and our reader taking none of ours for a marker."""
+    tables = TrialOutputs(sim).tables()
+    extra = tuple(
+        c3d_results.Component(f"Extra{i}Angles", "angle", 0, "kinematics.csv", "r_knee_flexion_deg")
+        for i in range(300)
+    )
+    document = c3d_results.results_document(sim, tables, extra)
+    document.write(str(tmp_path / "many.c3d"))
+    back = _ezc3d(tmp_path / "many.c3d")
+    point = back["parameters"]["POINT"]
+    labels = list(point["LABELS"]["value"]) + list(point["LABELS2"]["value"])
+    assert labels == _labels(_ezc3d(SIM_WALK)) + [f"Extra{i}Angles" for i in range(300)]
+    assert len(point["ANGLES"]["value"]) == 255 and len(point["ANGLES2"]["value"]) == 45
+    c3d = read_c3d(tmp_path / "many.c3d")
+    assert c3d.marker_columns()[0] == _labels(_ezc3d(SIM_WALK))
+    np.testing.assert_allclose(
+        c3d.points[:, c3d.labels.index("Extra299Angles"), 0],
+        tables["kinematics.csv"]["r_knee_flexion_deg"],
+        atol=1e-4,
+    )
+
+
 def _run(session: Path, out: Path) -> Path:
     assert (
         main(

@@ -71,8 +71,8 @@ class C3DFile:
         guide adds SCALARS, REACTIONS) and those a results.c3d of ours added
         (``GAIT_PIPELINE:POINTS``, :mod:`pipeline.report.c3d_results`)."""
         listings = set(_text_list(self.param("POINT", "TYPE_GROUPS"))) | set(POINT_TYPE_LISTINGS)
-        outputs = {label for name in listings for label in _text_list(self.param("POINT", name))}
-        return outputs | set(_text_list(self.param("GAIT_PIPELINE", "POINTS")))
+        outputs = {label for name in listings for label in _listed(self.parameters, "POINT", name)}
+        return outputs | set(_listed(self.parameters, "GAIT_PIPELINE", "POINTS"))
 
     def marker_columns(self) -> tuple[list[str], np.ndarray]:
         """The labels and points (T, N, 3) of the markers: every point but :attr:`model_outputs`."""
@@ -112,17 +112,23 @@ def _text_list(value: Any) -> list[str]:
     return [str(v).strip() for v in value]
 
 
-def _labels(params: dict[str, dict[str, Any]], group: str, n: int) -> list[str]:
-    """LABELS, then LABELS2, LABELS3, … (long label lists are split over several parameters)."""
-    labels: list[str] = []
+def _listed(params: dict[str, dict[str, Any]], group: str, name: str) -> list[str]:
+    """NAME, then NAME2, NAME3, … (a list longer than a parameter holds, 255 entries, is split
+    over several parameters: LABELS, LABELS2 …)."""
+    values: list[str] = []
     for suffix in ["", *[str(i) for i in range(2, 100)]]:
-        key = "LABELS" + suffix
+        key = name + suffix
         if key not in params.get(group, {}):
             if suffix:
                 break
             continue
-        labels += _text_list(params[group][key])
-    labels = labels[:n]
+        values += _text_list(params[group][key])
+    return values
+
+
+def _labels(params: dict[str, dict[str, Any]], group: str, n: int) -> list[str]:
+    """LABELS, then LABELS2, LABELS3, …, for the n stored signals, unnamed ones numbered."""
+    labels = _listed(params, group, "LABELS")[:n]
     return labels + [f"{group.lower()}_{i + 1}" for i in range(len(labels), n)]
 
 

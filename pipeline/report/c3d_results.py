@@ -64,6 +64,7 @@ TYPE_GROUPS = ("ANGLES", "ANGLE", "POWERS", "POWER", "FORCES", "FORCE", "MOMENTS
 EVENT_LABELS = {"foot_strike": ("Foot Strike", 1), "foot_off": ("Foot Off", 2)}  # icon as Vicon
 CONTEXTS = {"r": "Right", "l": "Left"}
 AXES = "XYZ"
+MAX_ENTRIES = 255  # of one C3D parameter's list (its dimension is one byte)
 
 
 @dataclass(frozen=True)
@@ -256,19 +257,36 @@ def _parameter(document: Any, group: str, name: str) -> Any:
     return content[name]["value"] if name in content else None
 
 
+def _joined(document: Any, group: str, name: str, remove: bool = False) -> list[str]:
+    """A list parameter that long lists split over NAME, NAME2, NAME3 … (C3D parameters hold
+    at most 255 entries), as one list; with ``remove`` NAME2 … are taken out of the document."""
+    content = document["parameters"].get(group, {})
+    values: list[str] = []
+    for k, part in enumerate(("", *(str(i) for i in range(2, 100)))):
+        if name + part not in content:
+            if k:
+                break
+            continue
+        values += _text_list(content[name + part]["value"])
+        if remove and part:
+            del content[name + part]
+    return values
+
+
+def _set_split(document: Any, group: str, name: str, values: list[str]) -> None:
+    """Write a list parameter as NAME, NAME2 … of at most 255 entries each (the parts it had
+    before are replaced)."""
+    _joined(document, group, name, remove=True)
+    for k in range(0, max(len(values), 1), MAX_ENTRIES):
+        part = "" if k == 0 else str(k // MAX_ENTRIES + 1)
+        document.add_parameter(group, name + part, values[k : k + MAX_ENTRIES])
+
+
 def _point_labels(document: Any, n: int) -> list[str]:
     """POINT:LABELS, LABELS2 … as one list of the n stored points, exactly as ezc3d gives them
-    (our reader trims them; a copy must not), unnamed ones named as our reader names them;
-    LABELS2 … are folded into LABELS."""
-    labels: list[str] = []
-    point = document["parameters"]["POINT"]
-    labels += _text_list(_parameter(document, "POINT", "LABELS"))
-    k = 2
-    while f"LABELS{k}" in point:
-        labels += _text_list(point[f"LABELS{k}"]["value"])
-        del point[f"LABELS{k}"]
-        k += 1
-    labels = labels[:n]
+    (our reader trims them; a copy must not), unnamed ones named as our reader names them.
+    LABELS2 … are taken out: ezc3d's writer splits the labels again itself."""
+    labels = _joined(document, "POINT", "LABELS", remove=True)[:n]
     return labels + [f"point_{i + 1}" for i in range(len(labels), n)]
 
 
@@ -349,9 +367,7 @@ def _list_kinds(document: Any, kinds: dict[str, list[str]]) -> None:
         if listing is None or not labels:
             continue
         listed = True
-        document.add_parameter(
-            "POINT", listing, _text_list(_parameter(document, "POINT", listing)) + labels
-        )
+        _set_split(document, "POINT", listing, _joined(document, "POINT", listing) + labels)
         if unit_name not in point:
             document.add_parameter("POINT", unit_name, [unit])
     if listed and "TYPE_GROUPS" not in point:
@@ -422,12 +438,13 @@ def results_document(
         ),
     }
     document["data"]["points"] = np.concatenate([data["points"], added], axis=1)
-    descriptions = _text_list(_parameter(document, "POINT", "DESCRIPTIONS"))
+    # beyond 255 points ezc3d's writer keeps DESCRIPTIONS2 … but writes the first 255 empty
+    descriptions = _joined(document, "POINT", "DESCRIPTIONS")
     descriptions = (descriptions + [""] * n_points)[:n_points]
     document["parameters"]["POINT"]["LABELS"]["value"] = labels + new_labels
-    document.add_parameter("POINT", "DESCRIPTIONS", descriptions + new_texts)
+    _set_split(document, "POINT", "DESCRIPTIONS", descriptions + new_texts)
     _list_kinds(document, kinds)
-    document.add_parameter(OWN_GROUP, "POINTS", new_labels)
+    _set_split(document, OWN_GROUP, "POINTS", new_labels)
     document.add_parameter(OWN_GROUP, "SUFFIX", SUFFIX)
     _events(document, trial)
     return document
