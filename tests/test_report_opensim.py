@@ -281,3 +281,22 @@ def test_hip_moment_follows_opensim_inverse_dynamics(osim_walk_kinetics, tmp_pat
         valid = np.isfinite(mine)
         assert valid.mean() > 0.9
         assert np.corrcoef(mine[valid], reference[valid])[0, 1] >= 0.9, column
+
+
+def test_joint_angles_follow_opensim_inverse_kinematics(osim_walk_kinetics):
+    """Reference: OpenSim 4.6's IK of the same trial on the scaled gait10dof18musc model
+    (``subject01_walk1_ik_gait10dof18musc.mot``, shared data). With OpenSim's names and signs,
+    each sagittal joint angle correlates with OpenSim's at r ≥ 0.9 (the issue's agreement
+    criterion for the moments; the zeros differ by the offsets the README lists). The pelvic
+    tilt is left out: it varies by about 1° SD here, and the planar model's pelvis takes up
+    the list and rotation that the 3-D markers show."""
+    ours, _ = read_mot(osim_walk_kinetics / "opensim" / "kinematics.mot")
+    theirs, _ = read_mot(shared_path("opensim_gait2354", "subject01_walk1_ik_gait10dof18musc.mot"))
+    np.testing.assert_allclose(ours["time"], theirs["time"], atol=1e-6)
+    for side in ("r", "l"):
+        for joint in ("hip_flexion", "knee_angle", "ankle_angle"):
+            column = f"{joint}_{side}"
+            mine, reference = ours[column].to_numpy(), theirs[column].to_numpy()
+            valid = np.isfinite(mine)
+            assert valid.mean() > 0.9
+            assert np.corrcoef(mine[valid], reference[valid])[0, 1] >= 0.9, column
