@@ -63,7 +63,6 @@ KINDS = {
 TYPE_GROUPS = ("ANGLES", "ANGLE", "POWERS", "POWER", "FORCES", "FORCE", "MOMENTS", "MOMENT")
 EVENT_LABELS = {"foot_strike": ("Foot Strike", 1), "foot_off": ("Foot Off", 2)}  # icon as Vicon
 CONTEXTS = {"r": "Right", "l": "Left"}
-AXES = "XYZ"
 MAX_ENTRIES = 255  # of one C3D parameter's list (its dimension is one byte)
 
 
