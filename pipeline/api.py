@@ -201,10 +201,15 @@ class ProcessedSession:
     trials : list of ProcessedTrial
         One per trial file of the folder, the static trial included, in name order.
     tables : dict of pandas.DataFrame
-        The session's tables. Session tables across trials (means over trials,
-        ``session_cycles.csv`` of DESIGN §4) do not exist yet; what there is, ``"summary"``, is
-        the session's rows of ``OUT/summary.csv``: one row per trial with its status, cause,
-        the stages that ran or were skipped and key results, the columns of that file.
+        The session's tables: ``"session_cycles"``, as ``session_cycles.csv`` (DESIGN §4: the
+        mean and SD per subject, side, variable and percent over every cycle of the
+        level-walking trials, with the numbers of cycles and trials), and ``"summary"``, the
+        session's rows of ``OUT/summary.csv`` (one row per trial with its status, cause, the
+        stages that ran or were skipped and key results).
+    session : dict
+        ``session.json`` (DESIGN §4) as a dictionary: the subjects, the trials each one's means
+        come from, the normative source and speed class, the gait variable and gait profile
+        scores, the trial furthest from the session mean, and the trials left out with why.
 
     Examples
     --------
@@ -214,28 +219,68 @@ class ProcessedSession:
     [('walk', 'ok'), ('walk_static', 'ok')]
     >>> session.tables["summary"][["trial", "status", "task"]].values.tolist()
     [['walk', 'ok', 'level walking'], ['walk_static', 'ok', 'unknown']]
+    >>> session.session["trials"], session.session["left_out"]
+    (['walk'], {'walk_static': 'static trial'})
+    >>> session.session["speed_class"], sorted(session.session["gps"]["sagittal"])
+    ('Free', ['l', 'overall', 'r'])
+    >>> session.tables["session_cycles"].columns.tolist()
+    ['subject', 'side', 'variable', 'percent', 'mean', 'sd', 'n_cycles', 'n_trials']
     """
 
-    def __init__(self, folder: Path, trials: list[ProcessedTrial]) -> None:
+    def __init__(self, folder: Path, trials: list[ProcessedTrial], normative: str) -> None:
         self.folder = folder
         self.trials = trials
+        self._normative = normative
 
     def __repr__(self) -> str:
         return f"<ProcessedSession {self.folder.name}: {len(self.trials)} trials>"
 
     @cached_property
+    def _analysis(self) -> Any:
+        """The session across its trials (:func:`pipeline.stages.session.session_analysis`),
+        from each trial's summary and cycle tables, as the batch takes them from its files."""
+        from .report.session_report import cycles_from_long
+        from .stages.session import TrialCycles, session_analysis
+
+        trials = []
+        for t in self.trials:
+            long = t._outputs.tables() if t._outputs is not None else {}
+            cycles = {
+                name: cycles_from_long(long[f"{name}.csv"]) if f"{name}.csv" in long else {}
+                for name in ("cycles", "cycles_3d")
+            }
+            trials.append(
+                TrialCycles(
+                    t.trial, t.status, t.summary, cycles["cycles"], cycles["cycles_3d"], t.cause
+                )
+            )
+        return session_analysis(self.folder.name, trials, self._normative)
+
+    @cached_property
+    def session(self) -> dict[str, Any]:
+        """``session.json`` as a dictionary of JSON values (see the class's attributes)."""
+        from .report.session_report import session_json
+
+        return session_json(self._analysis)
+
+    @cached_property
     def tables(self) -> dict[str, pd.DataFrame]:
-        """The session's tables (see the class's attributes): ``{"summary": …}``."""
+        """The session's tables (see the class's attributes)."""
         import pandas as pd
 
         from .batch.batch import summary_rows
+        from .report.session_report import session_cycles_columns
 
         header, rows = summary_rows([t._record() for t in self.trials])
-        return {"summary": pd.DataFrame(rows, columns=header)}
+        return {
+            "session_cycles": pd.DataFrame(session_cycles_columns(self._analysis)),
+            "summary": pd.DataFrame(rows, columns=header),
+        }
 
     def write(self, out_dir: PathLike, outputs: Sequence[str] | str | None = None) -> list[Path]:
         """Write every trial that did not fail into ``out_dir/<session>/<trial>/``
-        (:meth:`ProcessedTrial.write`).
+        (:meth:`ProcessedTrial.write`), and the session's files across them into
+        ``out_dir/<session>/`` as ``gait run`` writes them.
 
         Parameters
         ----------
@@ -249,7 +294,14 @@ class ProcessedSession:
         list of pathlib.Path
             The trials' folders.
         """
-        return [t.write(out_dir, outputs) for t in self.trials if t.status != "failed"]
+        from .report.session_report import write_session_outputs
+
+        names = _output_names(
+            self.trials[0]._config["report"]["outputs"] if outputs is None else outputs
+        )
+        folders = [t.write(out_dir, names) for t in self.trials if t.status != "failed"]
+        write_session_outputs(Path(out_dir) / self.folder.name, self._analysis, names)
+        return folders
 
 
 def process(
@@ -364,7 +416,8 @@ def process_session(
             f"{folder}: no trial files in this folder (a trial file is a motion capture "
             "recording: a .c3d or .trc file)"
         )
-    return ProcessedSession(folder, [_process_job(job, settings) for job in jobs])
+    trials = [_process_job(job, settings) for job in jobs]
+    return ProcessedSession(folder, trials, settings["report"]["normative"])
 
 
 def _process_job(job: TrialJob, config: dict[str, Any]) -> ProcessedTrial:

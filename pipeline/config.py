@@ -229,6 +229,12 @@ SCHEMA: dict[str, dict[str, Key]] = {
     },
     "report": {
         "outputs": subset(*OUTPUTS, allow_empty=True, doc="outputs gait run writes by default"),
+        "normative": choice(
+            "schwartz2008",
+            "pinzone2014 centre one",
+            "pinzone2014 centre two",
+            doc="normative curves of the session report and its gait profile score",
+        ),
     },
 }
 
@@ -428,9 +434,11 @@ class MusclesSettings:
 
 @dataclass(frozen=True)
 class ReportSettings:
-    """``[report]``: the outputs ``gait run`` writes by default."""
+    """``[report]``: the outputs ``gait run`` writes by default, and the normative curves the
+    session report draws and scores against (:data:`pipeline.report.normative.SOURCES`)."""
 
     outputs: tuple[str, ...]
+    normative: str
 
 
 @dataclass(frozen=True)

@@ -20,8 +20,9 @@ file for the whole batch (two runs never interleave in one folder); ``gait inges
 folder where these trials have ``gait run``'s results rather than replace them (DESIGN §6). Each
 is a :class:`~pipeline.errors.ConfigError`: one line, exit status 2.
 
-The batch ends with ``OUT/summary.csv`` (one row per trial) and an exit status: 0 when no trial
-failed, 1 otherwise (DESIGN §5).
+The batch ends with ``OUT/summary.csv`` (one row per trial), each session's files across its
+trials (:mod:`pipeline.report.session_report`), ``OUT/index.html`` and an exit status: 0 when
+no trial failed, 1 otherwise (DESIGN §5).
 """
 
 from __future__ import annotations
@@ -328,11 +329,16 @@ def _run_locked(
     ordered = [results[i] for i in sorted(results)]
     write_summary_csv(out / "summary.csv", ordered)
     from ..report.index import write_index
+    from ..report.session_report import write_sessions
 
     try:
+        if not ingest_only:
+            write_sessions(out, ordered, outputs, config["report"]["normative"])
         write_index(out, ordered)
     except OSError as err:
-        raise ConfigError(f"{out}: cannot write the batch's index.html ({err.strerror})") from None
+        raise ConfigError(
+            f"{out}: cannot write the batch's session files and index.html ({err.strerror})"
+        ) from None
     return ordered
 
 

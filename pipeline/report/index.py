@@ -1,5 +1,6 @@
-"""``OUT/index.html``: every trial of a batch with its status and task, the stages that ran, its
-cause or skipped stages, and a link to its report (DESIGN §4, §6).
+"""``OUT/index.html``: the sessions of a batch with their session reports first, then every trial
+with its status and task, the stages that ran, its cause or skipped stages, and a link to its
+report (DESIGN §4, §6).
 
 All text comes from the batch results (session and trial names are file and folder names the
 user chose) and goes through the autoescaping template, so it shows as text, never as markup.
@@ -7,6 +8,7 @@ user chose) and goes through the autoescaping template, so it shows as text, nev
 
 from __future__ import annotations
 
+import json
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -40,11 +42,48 @@ def index_rows(out_root: Path, results: Sequence[Any]) -> list[dict[str, Any]]:
     return rows
 
 
+def session_rows(out_root: Path, results: Sequence[Any]) -> list[dict[str, Any]]:
+    """One row per session folder of the batch, in first-trial order: its trials, the subjects
+    and GPS its ``session.json`` gives, why it has no report, and the link to its report."""
+    from .session_report import SESSION_JSON, SESSION_REPORT
+
+    rows = []
+    for session in dict.fromkeys(r.session for r in results):
+        folder = out_root / session
+        try:
+            record = json.loads((folder / SESSION_JSON).read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            record = {}
+        rows.append(
+            {
+                "session": session,
+                "trials": sum(r.session == session for r in results),
+                "subjects": [
+                    {
+                        "subject": s.get("subject", ""),
+                        "trials": len(s.get("trials", [])),
+                        "gps": (s.get("gps") or {}).get("sagittal", {}).get("overall"),
+                    }
+                    for s in record.get("subjects", [])
+                ],
+                "reason": record.get("reason", ""),
+                "href": f"{quote(session)}/{SESSION_REPORT}"
+                if (folder / SESSION_REPORT).is_file()
+                else None,
+            }
+        )
+    return rows
+
+
 def write_index(out_root: Path, results: Sequence[Any]) -> Path:
     """Write ``OUT/index.html`` for the batch's results; returns its path."""
     rows = index_rows(out_root, results)
     counts = {s: sum(row["status"] == s for row in rows) for s in ("ok", "partial", "failed")}
-    page = environment().get_template("index.html.j2").render(rows=rows, counts=counts)
+    page = (
+        environment()
+        .get_template("index.html.j2")
+        .render(sessions=session_rows(out_root, results), rows=rows, counts=counts)
+    )
     path = out_root / "index.html"
     path.write_text(page, encoding="utf-8")
     return path

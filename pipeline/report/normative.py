@@ -6,6 +6,12 @@ dimensionless speed v̂ = v / √(g · L_leg) (Hof 1996's scaling, which the pap
 data file ``pipeline/configs/normative/schwartz2008.csv`` carries the sagittal curves the report
 draws and the class means, with its licence (CC BY-SA 4.0, NOTICE item 1) in its header.
 
+Pinzone et al. (2014, Gait Posture 40:286–290), the typically developing children of two gait
+analysis services (``centre one``, ``centre two``; ``pinzone2014.csv``), is the other source a
+session can be scored against (``[report] normative``): its curves have the same layout with the
+centre in place of the speed class, and other names for the same Plug-in Gait angles
+(:data:`PINZONE_NAMES`).
+
 A trial's class is the one whose mean dimensionless speed is nearest to the trial's, i.e. the
 class boundaries lie halfway between adjacent class means. The curves follow Plug-in Gait's
 conventions, which are the pipeline's (DESIGN §3): internal moments with hip and knee extensor +
@@ -28,7 +34,43 @@ from ..config import CONFIG_DIR
 
 SCHWARTZ_2008 = CONFIG_DIR / "normative" / "schwartz2008.csv"
 SCHWARTZ_2008_EVENTS = CONFIG_DIR / "normative" / "schwartz2008_cycle_events.csv"
+PINZONE_2014 = CONFIG_DIR / "normative" / "pinzone2014.csv"
 SOURCE = "Schwartz et al. 2008 (typically developing children)"
+#: ``[report] normative`` → (data file, the column its curves are grouped by, the group or None
+#: for the speed class, the caption naming the source).
+SOURCES: dict[str, tuple[Path, str, str | None, str]] = {
+    "schwartz2008": (SCHWARTZ_2008, "speed", None, SOURCE),
+    "pinzone2014 centre one": (
+        PINZONE_2014,
+        "centre",
+        "centre one",
+        "Pinzone et al. 2014, centre one (typically developing children)",
+    ),
+    "pinzone2014 centre two": (
+        PINZONE_2014,
+        "centre",
+        "centre two",
+        "Pinzone et al. 2014, centre two (typically developing children)",
+    ),
+}
+#: Schwartz 2008's (quantity, variable) → Pinzone 2014's name of the same Plug-in Gait curve.
+PINZONE_NAMES: dict[tuple[str, str], str] = {
+    ("Joint Rotations", "Pelvic Ant/Posterior Tilt"): "Pelvis Ant/Pst",
+    ("Joint Rotations", "Pelvic Up/Down Obliquity"): "Pelvic Up/Dn",
+    ("Joint Rotations", "Pelvic Int/External Rotation"): "Pelvic Int/Ext",
+    ("Joint Rotations", "Hip Flex/Extension"): "Hip Flx/Ext",
+    ("Joint Rotations", "Hip Ad/Abduction"): "Hip Add/Abd",
+    ("Joint Rotations", "Hip Int/External Rotation"): "Hip Int/Ext",
+    ("Joint Rotations", "Knee Flex/Extension"): "Knee Flx/Ext",
+    ("Joint Rotations", "Ankle Dorsi/Plantarflexion"): "Ankle Dor/Pla",
+    ("Joint Rotations", "Foot Int/External Progression"): "Foot Int/Ext",
+    ("Joint Moments", "Hip Ext/Flexion"): "Hip Extensor Moment",
+    ("Joint Moments", "Knee Ext/Flexion"): "Knee Extensor Moment",
+    ("Joint Moments", "Ankle Dorsi/Plantarflexion"): "Plantarflexor Moment",
+    ("Joint Power", "Hip"): "Hip Power",
+    ("Joint Power", "Knee"): "Knee Power",
+    ("Joint Power", "Ankle"): "Ankle Power",
+}
 #: Standard gravity, the g of the dimensionless speed v / √(g · L_leg).
 STANDARD_GRAVITY_M_S2 = 9.80665
 SPEED_CLASS = ("Speed Class", "Dimensionless Speed")
@@ -37,6 +79,7 @@ SPEED_CLASS = ("Speed Class", "Dimensionless Speed")
 #: angle is the pelvis-relative ``hip_flexion_deg`` (Plug-in Gait's); the seed's HAT-relative
 #: ``hip_flexion_hat_deg`` has no Plug-in Gait counterpart and gets no corridor.
 CORRIDOR_VARIABLES: dict[str, tuple[str, str, float]] = {
+    "pelvis_tilt_deg": ("Joint Rotations", "Pelvic Ant/Posterior Tilt", 1.0),
     "hip_flexion_deg": ("Joint Rotations", "Hip Flex/Extension", 1.0),
     "knee_flexion_deg": ("Joint Rotations", "Knee Flex/Extension", 1.0),
     "ankle_dorsiflexion_deg": ("Joint Rotations", "Ankle Dorsi/Plantarflexion", 1.0),
@@ -119,17 +162,34 @@ def speed_class(dimensionless: float) -> str:
 
 
 @cache
-def corridor(variable: str, speed: str) -> Corridor | None:
+def corridor(variable: str, speed: str, source: str = "schwartz2008") -> Corridor | None:
     """The corridor of a plotted ``variable`` (:data:`CORRIDOR_VARIABLES`) in speed class
-    ``speed``, in the pipeline's sign; None where the variable has no counterpart."""
+    ``speed`` (Schwartz 2008) or of ``source``'s centre, in the pipeline's sign; None where the
+    variable has no counterpart."""
     if variable not in CORRIDOR_VARIABLES:
         return None
     quantity, name, sign = CORRIDOR_VARIABLES[variable]
+    band = reference_curve(source, quantity, name, speed)
+    return Corridor(band.percent, sign * band.mean, band.sd)
+
+
+@cache
+def reference_curve(source: str, quantity: str, name: str, speed: str) -> Corridor:
+    """The mean ± SD curve of ``quantity`` ``name`` (Schwartz 2008's names) in ``source`` (a
+    key of :data:`SOURCES`): at speed class ``speed`` for Schwartz 2008, at the source's centre
+    for Pinzone 2014 (where the speed class does not choose). Raises ValueError when the source
+    has no such curve."""
+    path, column, group, _ = SOURCES[source]
+    if path == PINZONE_2014:
+        name = PINZONE_NAMES.get((quantity, name), name)
+    group = speed if group is None else group
     rows = [
-        r for r in _rows() if (r["quantity"], r["variable"], r["speed"]) == (quantity, name, speed)
+        r
+        for r in _rows(path)
+        if (r["quantity"], r["variable"], r[column]) == (quantity, name, group)
     ]
     if not rows:
-        raise ValueError(f"{SCHWARTZ_2008.name} has no {quantity} {name!r} at {speed!r} speed")
+        raise ValueError(f"{path.name} has no {quantity} {name!r} at {group!r}")
     rows.sort(key=lambda r: float(r["percent"]))
     percent, mean, sd = (np.array([float(r[k]) for r in rows]) for k in ("percent", "mean", "sd"))
-    return Corridor(percent, sign * mean, np.abs(sd))
+    return Corridor(percent, mean, np.abs(sd))

@@ -1,10 +1,11 @@
 """All the files of one trial's output folder, from its :class:`~pipeline.batch.run.StageResults`.
 
 :class:`TrialOutputs` is the one place that decides what a run writes (DESIGN §4):
-``summary.json`` always, the CSV tables with ``csv``; the HTML report, the Rerun recording, the
-video and the OpenSim exports with their output names. The batch writes a trial's folder with it
-(:func:`write_outputs`) and the Python API (:mod:`pipeline.api`) shows the same tables and
-summary before, or without, writing them.
+``summary.json`` always, the CSV tables with ``csv`` (the cycles with ``html`` too: the session
+report is built from them, :mod:`pipeline.report.session_report`); the HTML report, the Rerun
+recording, the video and the OpenSim exports with their output names. The batch writes a
+trial's folder with it (:func:`write_outputs`) and the Python API (:mod:`pipeline.api`) shows
+the same tables and summary before, or without, writing them.
 """
 
 from __future__ import annotations
@@ -16,6 +17,9 @@ import numpy as np
 
 from .summary import trial_summary, write_summary
 from .tables import trial_tables, write_csv
+
+#: The tables a trial writes with ``html`` even without ``csv``: the session report's input.
+CYCLE_TABLES = {"cycles.csv", "cycles_3d.csv"}
 
 
 class TrialOutputs:
@@ -45,6 +49,10 @@ class TrialOutputs:
         if "csv" in outputs:
             for name, columns in self.tables().items():
                 write_csv(folder / name, columns)
+        elif "html" in outputs:  # the cycles, which the session report is built from
+            tables = self.tables()
+            for name in sorted(CYCLE_TABLES & tables.keys()):
+                write_csv(folder / name, tables[name])
         summary = self.summary()
         write_summary(folder / "summary.json", summary)
         if "html" in outputs:

@@ -113,7 +113,8 @@ def cycle_parameters(
     }
 
 
-def _statistics(values: list[float | None]) -> dict[str, float | int | None]:
+def mean_sd_n(values: list[float | None]) -> dict[str, float | int | None]:
+    """Mean, sample SD (None below two values) and count of the known values."""
     known = np.array([v for v in values if v is not None], dtype=float)
     if known.size == 0:
         return {"mean": None, "sd": None, "n": 0}
@@ -138,6 +139,6 @@ def spatiotemporal(
                 {"start_s": c.start_s, "end_s": c.end_s, **row}
                 for c, row in zip(cycles[side], rows, strict=True)
             ],
-            "mean": {p: _statistics([row[p] for row in rows]) for p in PARAMETERS},
+            "mean": {p: mean_sd_n([row[p] for row in rows]) for p in PARAMETERS},
         }
     return out
