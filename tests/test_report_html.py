@@ -122,8 +122,11 @@ def test_hostile_labels_are_escaped_in_the_markup(batch_out):
 def test_index_links_every_trial_with_its_status(batch_out):
     index = (batch_out / "index.html").read_text(encoding="utf-8")
     links = [a["href"] for t, a in elements(index) if t == "a" and a["href"] != "summary.csv"]
+    sessions = [h for h in links if h.endswith("/session_report.html")]
+    links = [h for h in links if h not in sessions]
+    assert len(sessions) == 2  # each folder has a level walk with cycles: a session report
     assert len(links) == 3  # walk, walk_static, the hostile walk; the broken file has none
-    for href in links:
+    for href in links + sessions:
         assert (batch_out / unquote(href)).is_file(), href
     assert index.count(">ok<") + index.count(">partial<") == 3
     assert index.count(">failed<") == 1 and "broken&amp;&lt;b&gt;.c3d" in index

@@ -79,7 +79,6 @@ SPEED_CLASS = ("Speed Class", "Dimensionless Speed")
 #: angle is the pelvis-relative ``hip_flexion_deg`` (Plug-in Gait's); the seed's HAT-relative
 #: ``hip_flexion_hat_deg`` has no Plug-in Gait counterpart and gets no corridor.
 CORRIDOR_VARIABLES: dict[str, tuple[str, str, float]] = {
-    "pelvis_tilt_deg": ("Joint Rotations", "Pelvic Ant/Posterior Tilt", 1.0),
     "hip_flexion_deg": ("Joint Rotations", "Hip Flex/Extension", 1.0),
     "knee_flexion_deg": ("Joint Rotations", "Knee Flex/Extension", 1.0),
     "ankle_dorsiflexion_deg": ("Joint Rotations", "Ankle Dorsi/Plantarflexion", 1.0),
@@ -162,14 +161,13 @@ def speed_class(dimensionless: float) -> str:
 
 
 @cache
-def corridor(variable: str, speed: str, source: str = "schwartz2008") -> Corridor | None:
+def corridor(variable: str, speed: str) -> Corridor | None:
     """The corridor of a plotted ``variable`` (:data:`CORRIDOR_VARIABLES`) in speed class
-    ``speed`` (Schwartz 2008) or of ``source``'s centre, in the pipeline's sign; None where the
-    variable has no counterpart."""
+    ``speed``, in the pipeline's sign; None where the variable has no counterpart."""
     if variable not in CORRIDOR_VARIABLES:
         return None
     quantity, name, sign = CORRIDOR_VARIABLES[variable]
-    band = reference_curve(source, quantity, name, speed)
+    band = reference_curve("schwartz2008", quantity, name, speed)
     return Corridor(band.percent, sign * band.mean, band.sd)
 
 
