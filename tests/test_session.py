@@ -497,3 +497,42 @@ def test_pinzone_reference_is_a_setting_and_names_its_source():
     record = session_json(analysis)
     assert record["normative_source"].startswith("Pinzone et al. 2014, centre two")
     assert record["gps"]["sagittal"]["overall"] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_the_batch_scores_against_the_configured_source(simulated, tmp_path):
+    """[report] normative = "pinzone2014 centre one" reaches the batch's session files: the
+    report's caption and session.json name Pinzone et al. 2014, centre one."""
+    from pipeline.batch.batch import run_batch
+    from pipeline.batch.sessions import discover
+    from pipeline.config import load_config
+
+    root, _, _ = simulated
+    config = load_config({"report": {"normative": "pinzone2014 centre one"}})
+    out = tmp_path / "out"
+    run_batch(discover([root / "in" / "stiff_knee"]), out, config, 1, ["csv", "html"], False)
+    record = json.loads((out / "stiff_knee" / "session.json").read_text(encoding="utf-8"))
+    assert record["normative_source"].startswith("Pinzone et al. 2014, centre one")
+    page = (out / "stiff_knee" / "session_report.html").read_text(encoding="utf-8")
+    assert "Pinzone et al. 2014, centre one" in page and "Schwartz et al. 2008" not in page
+
+
+def test_cycles_read_back_from_a_trial_file_are_the_cycles_written(tmp_path):
+    """Round trip through the trial's file format (cycles.csv, cycles_3d.csv): what the session
+    reads is what the trial wrote, NaN (an empty cell) included."""
+    from pipeline.report.session_report import read_cycles
+    from pipeline.report.tables import write_csv
+    from pipeline.stages.cycles import long_table
+
+    rng = np.random.default_rng(3)
+    normalised = {
+        "r": {"hip_angle_z_deg": rng.normal(size=(3, 101))},
+        "l": {"hip_angle_z_deg": rng.normal(size=(2, 101))},
+    }
+    normalised["l"]["hip_angle_z_deg"][1, 40:45] = np.nan
+    write_csv(tmp_path / "cycles_3d.csv", long_table(normalised))
+    back = read_cycles(tmp_path / "cycles_3d.csv")
+    for side, by_variable in normalised.items():
+        np.testing.assert_allclose(
+            back[side]["hip_angle_z_deg"], by_variable["hip_angle_z_deg"], rtol=1e-8
+        )
+    assert read_cycles(tmp_path / "none.csv") == {}
