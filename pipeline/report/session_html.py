@@ -110,6 +110,13 @@ def session_figure(subject: SubjectSession) -> str:
     return _svg(fig)
 
 
+def _title(variable: str) -> str:
+    """A variable's name in the tables: its panel title, with the column name beside it."""
+    if variable not in SESSION_VARIABLES:
+        return variable
+    return f"{SESSION_VARIABLES[variable][0]} ({variable})"
+
+
 def _spatiotemporal_rows(subject: SubjectSession) -> list[dict[str, Any]]:
     return [
         {"name": name.replace("_", " "), "unit": unit, **subject.spatiotemporal[name]}
@@ -122,7 +129,7 @@ def _score_rows(subject: SubjectSession) -> list[dict[str, Any]]:
     tables = []
     for profile in subject.profiles:
         rows = [
-            {"variable": v, **{side: profile.gvs.get(side, {}).get(v) for side in SIDES}}
+            {"variable": _title(v), **{side: profile.gvs.get(side, {}).get(v) for side in SIDES}}
             for v in profile.variables
         ]
         tables.append({"name": profile.name, "rows": rows, "gps": profile.gps})
@@ -137,7 +144,7 @@ def subject_context(subject: SubjectSession) -> dict[str, Any]:
         "source": normative.SOURCES[subject.normative_source][3],
         "spatiotemporal": _spatiotemporal_rows(subject),
         "scores": _score_rows(subject),
-        "left_right": subject.left_right,
+        "left_right": {_title(v): lr for v, lr in subject.left_right.items()},
         "n_cycles": {
             side: max((s.n_cycles for s in subject.stats.get(side, {}).values()), default=0)
             for side in SIDES
