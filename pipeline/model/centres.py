@@ -163,6 +163,12 @@ class Calibration:
     static_ankle_rad: dict[str, float]
     c7_vertex_local_m: np.ndarray | None = None  # head top in the trunk frame (C7-only sets)
     notes: list[str] = field(default_factory=list)
+    #: every value the static measured, each with its ``static:…`` source, given or not (the
+    #: session's values take the given ones first, DESIGN §2)
+    measured: dict[str, Sourced] = field(default_factory=dict)
+    #: what the static calibrated, as its report shows it
+    #: (:func:`pipeline.stages.calibration.static_values`)
+    values: dict[str, object] = field(default_factory=dict)
 
     def reconstruct(self, name: str, markers: Mapping[str, np.ndarray]) -> np.ndarray:
         """The calibrated point ``name`` in a trial, (T, 3) lab frame, by the cluster's rigid fit.

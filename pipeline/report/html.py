@@ -8,6 +8,7 @@ no network and no other file.
 
 from __future__ import annotations
 
+import warnings
 from functools import cache
 from pathlib import Path
 from typing import Any
@@ -39,6 +40,7 @@ def environment() -> Environment:
         lstrip_blocks=True,
     )
     env.filters["num"] = _number
+    env.filters["fixed"] = _fixed
     env.filters["subject_kind"] = source_kind
     env.globals["side_colours"] = SIDE_HEX
     return env
@@ -50,6 +52,15 @@ def _number(value: Any, digits: int = 3) -> str:
         return "" if value is None else value
     value = float(value)
     return "" if not np.isfinite(value) else f"{value:.{digits}g}"
+
+
+def _fixed(value: Any, decimals: int = 1) -> str:
+    """A number with ``decimals`` digits after the point (angles, millimetres), "-0.0" as
+    "0.0"; an empty cell for None or NaN."""
+    if value is None or not np.isfinite(float(value)):
+        return ""
+    text = f"{float(value):.{decimals}f}"
+    return text[1:] if text.startswith("-") and float(text) == 0.0 else text
 
 
 def _outside(mean: float | None, normal: tuple[float, float] | None) -> bool:
@@ -115,6 +126,41 @@ def _stance_percent(data: Analysis) -> dict[str, float | None]:
     return {side: data.spatiotemporal[side]["mean"]["stance"]["mean"] for side in SIDES}
 
 
+def static_context(results: StageResults, summary: dict[str, Any]) -> dict[str, Any] | None:
+    """What a static trial's report shows of its calibration (None for other trials, or a static
+    that could not calibrate): each subject value it measured beside the value the session uses
+    (a given value wins, DESIGN §2), and the calibration's values (``summary["calibration"]``)."""
+    calibration = summary.get("calibration")
+    if not results.trial.is_static or calibration is None:
+        return None
+    used = summary["subject"]
+    measured = [
+        {
+            "key": key,
+            "measured": value,
+            "used": used.get(key),
+            "taken": used.get(key, {}).get("source") == value["source"],
+        }
+        for key, value in calibration["measured"].items()
+    ]
+    return {**calibration, "measured_rows": measured}
+
+
+def standing_posture(results: StageResults) -> str:
+    """The standing figure of a static (:func:`pipeline.report.plots.standing_figure`): the mean
+    of its frames, joint centres from the calibration and every marker."""
+    from . import plots
+
+    trial, centres = results.trial, results.calibration.static_centres
+    names = [f"{side}_{joint}" for side in SIDES for joint in plots.STANDING_LEG] + ["head_top"]
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # a marker never seen: left out below
+        mean = {name: np.nanmean(centres.point(name), axis=0) for name in names}
+        markers = [np.nanmean(xyz, axis=0) for xyz in trial.markers.values()]
+    seen = [m for m in markers if np.all(np.isfinite(m))]
+    return plots.standing_figure(mean, np.array(seen) if seen else None, trial.axes)
+
+
 def corridor_choice(results: StageResults, data: Analysis) -> dict[str, Any]:
     """The normative corridors of a trial's cycle figure (METHODS §18): Schwartz et al. (2008)'s
     speed class nearest the trial's dimensionless speed (mean speed over the sides' cycles; mean
@@ -171,6 +217,9 @@ def report_context(
         figures["cycles"] = plots.cycle_figure(
             data.normalised, stance, dyn is not None, corridors.get("speed_class")
         )
+    static = static_context(results, summary)
+    if static is not None:
+        figures["standing"] = standing_posture(results)
     grf = summary_grf(results)
     if grf:
         figures["grf"] = plots.grf_figure(trial.time_s, grf)
@@ -190,6 +239,7 @@ def report_context(
     return {
         "s": summary,
         "figures": figures,
+        "static": static,
         "marker_labels": sorted(trial.marker_labels.items()),
         "unused_labels": [] if markerset is None else markerset.get("unused", []),
         "spatiotemporal": (

@@ -611,3 +611,47 @@ def muscle_figure(forces: Any, cycles: Mapping[str, Any]) -> str:
 def residual_figure(time_s: np.ndarray, hat: np.ndarray, whole_body: np.ndarray) -> str:
     """The HAT residual force and the whole-body error, % body weight, over time."""
     return _cached(_ResidualFigure).draw(time_s, hat, whole_body)
+
+
+#: The standing figure's chains: each leg HJC → KJC → AJC → heel → toe → AJC (the leg strips of
+#: the Rerun recording), the pelvis HJC–HJC and the HAT mid-hip → head top.
+STANDING_LEG = ("hjc", "kjc", "ajc", "heel", "toe", "ajc")
+TRUNK_COLOUR = "0.35"
+
+
+def standing_figure(
+    centres: Mapping[str, np.ndarray], markers: np.ndarray | None, axes: Any
+) -> str:
+    """The static's mean standing frame as two stick figures: sagittal (forward, up) and frontal
+    seen from behind (lateral to the right, up); joint centres as dots in the side colours, the
+    markers grey. ``centres`` maps ``r_hjc`` … ``l_toe`` and ``head_top`` to lab points (3,),
+    ``markers`` (N, 3) or None, ``axes`` the trial's :class:`~pipeline.model.trial.LabAxes`."""
+    fig = Figure(figsize=(7.0, 5.2), dpi=80)
+    FigureCanvasAgg(fig)
+    panels = fig.subplots(1, 2)
+    fig.subplots_adjust(left=0.1, right=0.98, top=0.92, bottom=0.1, wspace=0.3)
+    sag = {name: axes.to_sagittal(p) for name, p in centres.items()}
+    grey = None if markers is None else axes.to_sagittal(markers)
+    mid_hip = (sag["r_hjc"] + sag["l_hjc"]) / 2.0
+    for ax, (title, h) in zip(
+        panels,
+        (("sagittal (forward →)", 0), ("frontal, seen from behind (right →)", 2)),
+        strict=True,
+    ):
+        if grey is not None:
+            ax.plot(grey[:, h], grey[:, 1], "o", ms=3, color="0.7", ls="none")
+        trunk = np.array([sag["r_hjc"], sag["l_hjc"], mid_hip, sag["head_top"]])
+        ax.plot(trunk[[0, 1], h], trunk[[0, 1], 1], color=TRUNK_COLOUR, lw=2)
+        ax.plot(trunk[[2, 3], h], trunk[[2, 3], 1], color=TRUNK_COLOUR, lw=2)
+        ax.plot(sag["head_top"][h], sag["head_top"][1], "o", ms=6, color=TRUNK_COLOUR)
+        for side, colour in SIDE_COLOURS.items():
+            chain = np.array([sag[f"{side}_{name}"] for name in STANDING_LEG])
+            ax.plot(chain[:, h], chain[:, 1], color=colour, lw=2, label=SIDE_NAMES[side])
+            ax.plot(chain[:3, h], chain[:3, 1], "o", ms=6, color=colour)
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_title(title, fontsize=10)
+        ax.set_xlabel("m", fontsize=9)
+        ax.tick_params(labelsize=8)
+    panels[0].set_ylabel("height (m)", fontsize=9)
+    panels[0].legend(fontsize=8, loc="upper right", frameon=False)
+    return _svg(fig)

@@ -2,7 +2,8 @@
 events with sources, the task, stage status, the analysis stage's records (q's derivatives, the
 spatiotemporal parameters (METHODS §11), the reference-point analysis, the basis-fit dominance
 of the joint angles, the dynamics with its peaks (METHODS §12); :mod:`pipeline.stages.analysis`),
-the quality log and package versions. Formatting only: every value comes from the stage results.
+the static calibration's values, the quality log and package versions. Formatting only: every
+value comes from the stage results.
 """
 
 from __future__ import annotations
@@ -86,6 +87,7 @@ def trial_summary(results: StageResults) -> dict[str, Any]:
             "feet": {side: load.source for side, load in trial.feet.items()},
             "task": None if results.task is None else results.task.summary(),
             "stages": stages,
+            "calibration": _calibration(results),
             "kinematics_derivatives": derivatives,
             "spatiotemporal": data.spatiotemporal,
             "dynamics": data.dynamics,
@@ -96,6 +98,20 @@ def trial_summary(results: StageResults) -> dict[str, Any]:
             "versions": package_versions(),
         }
     )
+
+
+def _calibration(results: StageResults) -> dict[str, Any] | None:
+    """What the session's static calibrated (None without one): its trial, every subject value it
+    measured with its source, and :func:`pipeline.stages.calibration.static_values`."""
+    calibration = results.calibration
+    if calibration is None:
+        return None
+    measured = {
+        k: {"value": v.value, "source": v.source}
+        | ({} if v.spread is None else {"spread": v.spread})
+        for k, v in calibration.measured.items()
+    }
+    return {"trial": calibration.trial_id, "measured": measured, **calibration.values}
 
 
 def write_summary(path: Path, summary: dict[str, Any]) -> None:

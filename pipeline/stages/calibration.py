@@ -216,6 +216,8 @@ def calibrate(static: Trial, settings: JointsSettings, gravity_m_s2: float) -> C
     sag = planar.sagittal_points(centres, static.axes, markers)
     static_ankle = {s: float(np.nanmean(kin.angles_rad[f"{s}_ankle_dorsiflexion"])) for s in SIDES}
     notes.append(f"floor from the {floor_how}")
+    values = static_values(markers, centres, kin, points, name)
+    values["floor"] = floor_how
     return Calibration(
         trial_id=name,
         subject=subject,
@@ -228,4 +230,71 @@ def calibrate(static: Trial, settings: JointsSettings, gravity_m_s2: float) -> C
         static_ankle_rad=static_ankle,
         c7_vertex_local_m=c7_vertex,
         notes=notes,
+        measured=measured,
+        values=values,
     )
+
+
+#: The lateral marker a knee or ankle centre is placed from (Plug-in Gait's chord, METHODS §1.3).
+LATERAL_MARKERS = {"kjc": "KNE", "ajc": "ANK"}
+
+
+def static_values(
+    markers: Mapping[str, np.ndarray],
+    centres: joints.JointCentres,
+    standing: planar.Kinematics,
+    points: Mapping[str, CalibratedPoint],
+    trial: str,
+) -> dict[str, object]:
+    """What a static calibrates, in millimetres and degrees as its report shows them (means
+    over the static's frames):
+
+    * ``hip_centre_in_pelvis_mm``: each HJC in the pelvis frame (METHODS §1.1: origin mid-ASIS),
+      as anterior, lateral (away from the midline) and superior offsets;
+    * ``joint_centre_offset_mm``: each knee and ankle centre's distance from its lateral marker
+      (the chord's width / 2 + marker radius, METHODS §1.3) and what carries it into the motion
+      trials (the cluster it is fixed to);
+    * ``link_lengths_mm``: the model's sagittal link lengths in the standing posture;
+    * ``standing_angles_deg``: pelvic tilt and each side's hip (against the pelvis), knee and
+      ankle angles, the ankle being the offset ``[planar] zero_ankle_at_static`` removes.
+    """
+    frame = joints.pelvis_frame(markers, trial)
+    hips = {}
+    for side in SIDES:
+        local = np.einsum("tji,tj->ti", frame.axes, centres.point(f"{side}_hjc") - frame.origin)
+        x, y, z = np.nanmean(local, axis=0)
+        hips[side] = {
+            "anterior": 1e3 * x,
+            "lateral": 1e3 * (y if side == "l" else -y),
+            "superior": 1e3 * z,
+        }
+    offsets: dict[str, dict[str, object]] = {}
+    for side in SIDES:
+        for key, suffix in LATERAL_MARKERS.items():
+            name = f"{side}_{key}"
+            marker = joints.marker_or_none(markers, side.upper() + suffix)
+            distance = (
+                None
+                if marker is None
+                else 1e3 * float(np.nanmean(np.linalg.norm(centres.point(name) - marker, axis=1)))
+            )
+            point = points.get(name)
+            offsets[name] = {
+                "from_marker": side.upper() + suffix,
+                "distance": distance,
+                "method": centres.sources.get(name, ""),
+                "carried_by": None if point is None else "/".join(point.cluster),
+            }
+    angles = {"pelvis_tilt": float(np.degrees(np.nanmean(standing.angles_rad["pelvis_tilt"])))}
+    for side in SIDES:
+        for joint in ("hip", "knee", "ankle"):
+            angle = standing.angles_rad[f"{side}_{planar.ANGLE_NAMES[joint]}"]
+            angles[f"{side}_{joint}"] = float(np.degrees(np.nanmean(angle)))
+    return {
+        "hip_centre_method": centres.sources.get("r_hjc", ""),
+        "hip_centre_in_pelvis_mm": hips,
+        "joint_centre_offset_mm": offsets,
+        "head_top": centres.sources.get("head_top", ""),
+        "link_lengths_mm": {k: 1e3 * v for k, v in standing.link_lengths_m.items()},
+        "standing_angles_deg": angles,
+    }

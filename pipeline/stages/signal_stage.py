@@ -43,6 +43,51 @@ KINEMATICS_POINTS = {"head_top": "head_top"} | {
 }
 
 
+#: How a note names each point and segment, in the user's terms (the residual analysis's
+#: remarks reach the report and summary.json).
+PART_WORDS = {
+    "head_top": "head top",
+    "hip": "hip centre",
+    "knee": "knee centre",
+    "ankle": "ankle centre",
+    "toe": "toe",
+    "heel": "heel",
+    "hat": "trunk (HAT)",
+    "thigh": "thigh",
+    "shank": "shank",
+    "foot": "foot",
+}
+SIDE_WORDS = {"r": "right", "l": "left"}
+
+
+def signal_name(name: str) -> str:
+    """A point or segment in words: ``"r_knee"`` → "right knee centre", ``"hat"`` → "trunk
+    (HAT)"."""
+    side, _, part = name.partition("_")
+    if side in SIDE_WORDS and part in PART_WORDS:
+        return f"{SIDE_WORDS[side]} {PART_WORDS[part]}"
+    return PART_WORDS.get(name, name.replace("_", " "))
+
+
+def point_signal_names(names: list[str]) -> list[str]:
+    """The columns of sagittal points stacked (x, y) per point, by name: "right knee centre,
+    forward", "right knee centre, vertical"."""
+    return [f"{signal_name(n)}, {axis}" for n in names for axis in ("forward", "vertical")]
+
+
+#: q's columns (:data:`~pipeline.model.trial.Q_NAMES`) in words.
+Q_SIGNAL_NAMES = (
+    "head top, forward",
+    "head top, vertical",
+    *(f"{signal_name(segment)} segment angle" for segment in SEGMENTS),
+)
+#: :data:`~pipeline.stages.planar.PELVIS_ANGLES` in words.
+PELVIS_SIGNAL_NAMES = (
+    "pelvic tilt",
+    *(f"{SIDE_WORDS[side]} hip flexion (thigh against the pelvis)" for side in SIDES),
+)
+
+
 def sagittal_points(kinematics: Kinematics) -> dict[str, np.ndarray]:
     """The (T, 2) sagittal trajectories of :data:`KINEMATICS_POINTS`, by the dynamics' names."""
     return {ours: kinematics.points[theirs] for ours, theirs in KINEMATICS_POINTS.items()}
@@ -76,7 +121,9 @@ def sagittal_motion(
     """
     names, segments = [*LANDMARKS], [*SEGMENTS]
     stacked = np.column_stack([points[name] for name in names])
-    position = signals.differentiate(stacked, rate_hz, settings, cutoff_hz=cutoff_hz)
+    position = signals.differentiate(
+        stacked, rate_hz, settings, cutoff_hz=cutoff_hz, names=point_signal_names(names)
+    )
     angles = segment_angles(points)
     angle_stack = np.column_stack([angles[s] for s in segments])
     group = position.cutoff_hz
@@ -85,7 +132,13 @@ def sagittal_motion(
         order = int(settings.order)
         own = position.residual_analysis.column_cutoffs_hz.reshape(len(names), 2).mean(axis=1)
         found = dict(zip(names, own, strict=True))
-        of_angles = signals.residual_analysis(angle_stack, rate_hz, order=order, fallback_hz=group)
+        of_angles = signals.residual_analysis(
+            angle_stack,
+            rate_hz,
+            order=order,
+            fallback_hz=group,
+            names=[f"{signal_name(s)} angle" for s in segments],
+        )
         if of_angles.source == "residual":  # else the angles keep the group's cutoff
             found |= dict(zip(segments, of_angles.column_cutoffs_hz, strict=True))
         cutoffs |= {name: float(c) for name, c in found.items() if np.isfinite(c)}
@@ -208,7 +261,9 @@ def trial_signals(
             motion, position = sagittal_motion(
                 trial.time_s, sagittal_points(kinematics), rate, settings, per_signal
             )
-            q_dynamics = signals.differentiate(q, rate, settings, cutoff_hz=position.cutoff_hz)
+            q_dynamics = signals.differentiate(
+                q, rate, settings, cutoff_hz=position.cutoff_hz, names=Q_SIGNAL_NAMES
+            )
         except TrialError as err:
             no_dynamics, motion, position = err.cause, None, None
     decided = None  # the landmarks' cutoff, when the configuration leaves it to the analysis
@@ -227,6 +282,7 @@ def trial_signals(
                 cycles=spans or None,
                 start_time_s=float(kinematics.time_s[0]),
                 trial=trial.trial_id,
+                names=Q_SIGNAL_NAMES,
             )
         except TrialError as err:
             return TrialSignals(
@@ -266,6 +322,7 @@ def pelvis_rates(
             cycles=spans or None,
             start_time_s=float(kinematics.time_s[0]),
             trial=trial.trial_id,
+            names=PELVIS_SIGNAL_NAMES,
         )
     except TrialError:
         return None

@@ -235,11 +235,21 @@ def _curvature_keeping_reflect(run: np.ndarray, pad: int, fit: int) -> np.ndarra
 RunFilter = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
 
 
+def signal_label(col: int, names: Sequence[str] | None) -> str:
+    """How a message names column ``col`` of a group: by its signal's name when the caller gave
+    the group's ``names`` (one per column, in the user's terms), else by its index."""
+    return f"column {col}" if names is None else names[col]
+
+
 def _by_runs(
-    x: np.ndarray, min_length: int, run_filter: RunFilter, what: str
+    x: np.ndarray,
+    min_length: int,
+    run_filter: RunFilter,
+    what: str,
+    names: Sequence[str] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]:
     """Apply ``run_filter`` to every run of finite samples of every column of ``x``; the columns
-    that share a run are filtered together."""
+    that share a run are filtered together. Messages name a column by :func:`signal_label`."""
     flat = x.reshape(x.shape[0], -1)
     outs = [np.full(flat.shape, np.nan) for _ in range(3)]
     messages = []
@@ -248,7 +258,8 @@ def _by_runs(
         for first, last in true_runs(np.isfinite(flat[:, col])):
             start, stop = int(first), int(last) + 1
             if stop - start < min_length:
-                where = f"column {col}, " if flat.shape[1] > 1 else ""
+                multiple = flat.shape[1] > 1 or names is not None
+                where = f"{signal_label(col, names)}, " if multiple else ""
                 messages.append(
                     f"{where}samples {start}–{stop - 1}: run of {stop - start} samples is shorter "
                     f"than the {min_length} that {what} needs; left empty"
@@ -368,7 +379,13 @@ def _butterworth_sos(order: int, design_hz: float, rate_hz: float) -> np.ndarray
     return signal.butter(order, design_hz, fs=rate_hz, output="sos")
 
 
-def butterworth(x: np.ndarray, rate_hz: float, cutoff_hz: float, order: int = 2) -> Derivatives:
+def butterworth(
+    x: np.ndarray,
+    rate_hz: float,
+    cutoff_hz: float,
+    order: int = 2,
+    names: Sequence[str] | None = None,
+) -> Derivatives:
     """Zero-lag Butterworth low-pass at ``cutoff_hz`` (−3 dB of both passes: the ``"corrected"``
     convention of :func:`design_hz`), then central differences v = (x₊ − x₋)/(2T),
     a = (x₊ − 2x + x₋)/T² (Winter 2009; METHODS §4.2). Second-order sections on each run of
@@ -391,7 +408,7 @@ def butterworth(x: np.ndarray, rate_hz: float, cutoff_hz: float, order: int = 2)
         return smooth[pad : pad + n], velocity[inner], acceleration[inner]
 
     min_length = max(3, math.ceil(rate_hz / cutoff_hz))
-    xs, dx, ddx, messages = _by_runs(x, min_length, run_filter, f"a {cutoff_hz:g} Hz filter")
+    xs, dx, ddx, messages = _by_runs(x, min_length, run_filter, f"a {cutoff_hz:g} Hz filter", names)
     return Derivatives(
         xs,
         dx,
@@ -443,12 +460,18 @@ def nearest_kernel_name(rate_hz: float, cutoff_hz: float) -> str:
     return min(bands, key=lambda name: abs(bands[name] - cutoff_hz))
 
 
-def usui_amidror(x: np.ndarray, rate_hz: float, kernel: str = "2f3") -> Derivatives:
+def usui_amidror(
+    x: np.ndarray, rate_hz: float, kernel: str = "2f3", names: Sequence[str] | None = None
+) -> Derivatives:
     """Usui & Amidror (1982) low-pass differentiation with a Table I kernel (METHODS §4.1)."""
     kernels = usui_amidror_kernels(kernel)
     bands = _kernel_bands(kernels, rate_hz)
     xs, dx, ddx, messages = _by_runs(
-        x, _kernel_length(kernels), _kernel_filter(kernels, rate_hz), f"the {kernel} kernel"
+        x,
+        _kernel_length(kernels),
+        _kernel_filter(kernels, rate_hz),
+        f"the {kernel} kernel",
+        names,
     )
     return Derivatives(
         xs,
@@ -543,7 +566,12 @@ def fir_kernels(
 
 
 def fir(
-    x: np.ndarray, rate_hz: float, cutoff_hz: float, periods: float = 2.0, window: str = "hamming"
+    x: np.ndarray,
+    rate_hz: float,
+    cutoff_hz: float,
+    periods: float = 2.0,
+    window: str = "hamming",
+    names: Sequence[str] | None = None,
 ) -> Derivatives:
     """Windowed-FIR low-pass differentiation designed for ``cutoff_hz`` (METHODS §4.1)."""
     kernels, params = fir_kernels(rate_hz, cutoff_hz, periods, window)
@@ -552,6 +580,7 @@ def fir(
         _kernel_length(kernels),
         _kernel_filter(kernels, rate_hz),
         f"a {len(kernels[0])}-tap FIR filter",
+        names,
     )
     return Derivatives(
         xs,
@@ -587,14 +616,24 @@ def savgol_window(rate_hz: float, cutoff_hz: float, polyorder: int) -> int:
     return min(errors, key=errors.__getitem__)
 
 
-def savgol(x: np.ndarray, rate_hz: float, cutoff_hz: float, polyorder: int = 3) -> Derivatives:
+def savgol(
+    x: np.ndarray,
+    rate_hz: float,
+    cutoff_hz: float,
+    polyorder: int = 3,
+    names: Sequence[str] | None = None,
+) -> Derivatives:
     """Savitzky–Golay smoothing and derivatives (METHODS §4.3), window chosen for ``cutoff_hz``."""
     if polyorder < 2:
         raise ConfigError("[signals] savgol_polyorder must be at least 2 for second derivatives")
     window = savgol_window(rate_hz, cutoff_hz, polyorder)
     kernels = savgol_kernels(window, polyorder)
     xs, dx, ddx, messages = _by_runs(
-        x, window, _kernel_filter(kernels, rate_hz), f"a {window}-point Savitzky–Golay window"
+        x,
+        window,
+        _kernel_filter(kernels, rate_hz),
+        f"a {window}-point Savitzky–Golay window",
+        names,
     )
     return Derivatives(
         xs,
@@ -616,6 +655,7 @@ def basis_route(
     cutoff_hz: float,
     cycles: Sequence[tuple[float, float]] | None = None,
     start_time_s: float = 0.0,
+    names: Sequence[str] | None = None,
 ) -> Derivatives:
     """Basis-function fit per cycle (or over the whole record) with analytic derivatives
     (:mod:`pipeline.stages.basis`): constant, trend and the Fourier harmonics k/period ≤ cutoff.
@@ -651,7 +691,8 @@ def basis_route(
         for col in np.nonzero(~complete)[0]:
             if np.isfinite(block[:, col]).sum() < len(terms):
                 messages.append(
-                    f"column {col}, window {start:.3f}–{end:.3f} s: fewer finite samples than "
+                    f"{signal_label(col, names)}, window {start:.3f}–{end:.3f} s: fewer finite "
+                    "samples than "
                     f"the {len(terms)} basis terms; left empty"
                 )
                 continue
@@ -828,6 +869,7 @@ def residual_analysis(
     fallback_hz: float = WALKING_CUTOFF_HZ,
     trial: str = "signals",
     every_candidate: bool = False,
+    names: Sequence[str] | None = None,
 ) -> ResidualAnalysis:
     """Residual analysis (Winter 2009, METHODS §4.4) of the columns of a (T,) or (T, K) group.
 
@@ -894,7 +936,10 @@ def residual_analysis(
         runs = [(int(a), int(b) + 1) for a, b in true_runs(np.isfinite(flat[:, col]))]
         kept = [r for r in runs if r[1] - r[0] >= min_length]
         if not kept:
-            messages.append(f"column {col}: no run of {min_length} finite samples; not analysed")
+            messages.append(
+                f"{signal_label(col, names)}: no stretch of {min_length} samples "
+                f"({min_run_s:g} s) without gaps, so Winter's residual analysis leaves it out"
+            )
         for start, stop in kept:
             spare = max(0, stop - start - max_length)  # a long run: its middle max_run_s
             span = (start + spare // 2, stop - (spare - spare // 2))
@@ -988,12 +1033,15 @@ def residual_analysis(
             stays_above.append(col)
             if white_floor:  # (expected without one: the summary line below counts them)
                 messages.append(
-                    f"column {col}: residual never falls to the noise level; cutoff at f_max"
+                    f"{signal_label(col, names)}: Winter's residual never falls to the noise "
+                    f"level up to the highest cutoff tried, {freqs[-1]:.3g} Hz, so its crossing "
+                    "is taken as that"
                 )
         elif below[0] == 0:
             cutoffs[col] = freqs[0]
             messages.append(
-                f"column {col}: residual below the noise level at f_min; cutoff at f_min"
+                f"{signal_label(col, names)}: Winter's residual is below the noise level already "
+                f"at the lowest cutoff tried, {freqs[0]:.3g} Hz, so its crossing is taken as that"
             )
         else:
             j = below[0]
@@ -1009,9 +1057,9 @@ def residual_analysis(
             f"no white-noise floor: the power spectrum falls {group_drop:.0f} dB across {band} "
             "(white noise: 0 dB), so the data were low-pass filtered already or hold no noise; "
             f"the white noise they can hold is at most {np.nanmedian(bound):.3g} RMS (median "
-            f"column, the data's units), and Winter's criterion at that level gives "
-            f"{crossing:.2f} Hz ({len(stays_above)} of {analysed.size} columns stay above it up "
-            f"to f_max, {freqs[-1]:.3g} Hz)"
+            f"over the signals, in the data's units), and Winter's criterion at that level gives "
+            f"{crossing:.2f} Hz ({len(stays_above)} of {analysed.size} signals stay above it up "
+            f"to the highest cutoff tried, {freqs[-1]:.3g} Hz)"
         )
     else:
         _check_rate_and_cutoff(rate_hz, fallback_hz, correction, "the residual-analysis fallback")
@@ -1057,6 +1105,7 @@ def differentiate(
     cycles: Sequence[tuple[float, float]] | None = None,
     start_time_s: float = 0.0,
     trial: str = "signals",
+    names: Sequence[str] | None = None,
 ) -> Derivatives:
     """Smoothed ``x`` (T,) or (T, K) with first and second derivatives, by ``settings.method``.
 
@@ -1071,6 +1120,8 @@ def differentiate(
     ``order`` (Winter's method), whichever route then differentiates; its result is kept in
     ``Derivatives.residual_analysis``. Raises ConfigError for an unknown method or an
     unreachable cutoff, TrialError(``trial``, …) when no run is long enough for the analysis.
+    ``names`` (one per column, e.g. "right knee centre (vertical)") name the signals in the
+    messages, which reach the user's report; without them a message says "column k".
     """
     method = settings.method
     if method not in METHODS:
@@ -1087,7 +1138,9 @@ def differentiate(
             raise ConfigError(
                 f"[signals] fallback_cutoff_hz must be a number in Hz; got {fallback!r}"
             )
-        analysis = residual_analysis(x, rate_hz, order=order, fallback_hz=fallback, trial=trial)
+        analysis = residual_analysis(
+            x, rate_hz, order=order, fallback_hz=fallback, trial=trial, names=names
+        )
         cutoff, source = analysis.cutoff_hz, analysis.source
     elif isinstance(requested, int | float) and not isinstance(requested, bool):
         cutoff, source = float(requested), "config"
@@ -1097,12 +1150,15 @@ def differentiate(
         )
 
     if method == "butterworth":
-        out = butterworth(x, rate_hz, cutoff, order)
+        out = butterworth(x, rate_hz, cutoff, order, names)
     elif method == "usui_amidror":
         _check_rate_and_cutoff(rate_hz, cutoff, 1.0, "usui_amidror")
         kernel = settings.usui_kernel
         out = usui_amidror(
-            x, rate_hz, nearest_kernel_name(rate_hz, cutoff) if kernel == "auto" else kernel
+            x,
+            rate_hz,
+            nearest_kernel_name(rate_hz, cutoff) if kernel == "auto" else kernel,
+            names,
         )
     elif method == "fir":
         out = fir(
@@ -1111,11 +1167,12 @@ def differentiate(
             cutoff,
             float(settings.fir_periods),
             settings.fir_window,
+            names,
         )
     elif method == "savgol":
-        out = savgol(x, rate_hz, cutoff, int(settings.savgol_polyorder))
+        out = savgol(x, rate_hz, cutoff, int(settings.savgol_polyorder), names)
     else:
-        out = basis_route(x, rate_hz, cutoff, cycles, start_time_s)
+        out = basis_route(x, rate_hz, cutoff, cycles, start_time_s, names)
     return replace(
         out,
         cutoff_hz=cutoff,
