@@ -110,9 +110,7 @@ def test_static_report_shows_the_calibration_of_the_simulated_static(static_out)
     centres = np.genfromtxt(SIM / "walk_static_truth.csv", delimiter=",", names=True)
     for side in ("r", "l"):
         for link, (a, b) in (("thigh", ("hjc", "kjc")), ("shank", ("kjc", "ajc"))):
-            p, q = (
-                np.column_stack([centres[f"{side}_{j}_{x}_m"] for x in "xyz"]) for j in (a, b)
-            )
+            p, q = (np.column_stack([centres[f"{side}_{j}_{x}_m"] for x in "xyz"]) for j in (a, b))
             length = 1e3 * float(np.mean(np.linalg.norm(p - q, axis=1)))
             assert value(cells, "link", f"{side}_{link}") == pytest.approx(length, abs=0.06)
 
