@@ -181,7 +181,8 @@ def _svg_of(uri: str) -> str:
 def test_cycle_figure_layers_make_one_valid_svg():
     """Axes and curves are drawn as two figures and overlaid: the result is one well-formed SVG
     with unique ids, every clip path and marker reference resolving, the axes' tick labels as
-    text and the 18 mean curves (9 panels, 2 sides) in the curves layer."""
+    text and the 20 mean curves (10 panels: pelvic tilt and 9 joint panels, 2 sides) in the
+    curves layer."""
     import re
     import xml.etree.ElementTree as ET
 
@@ -196,7 +197,7 @@ def test_cycle_figure_layers_make_one_valid_svg():
     assert svg.count("<text") > 50  # tick labels, titles, axis labels, legend
     curves = svg[svg.index('id="curves-figure_1"') :]
     assert "<text" not in curves
-    assert len(re.findall(r'<g id="curves-line2d_\d+"', curves)) >= 18
+    assert len(re.findall(r'<g id="curves-line2d_\d+"', curves)) >= 20
 
 
 def test_cycle_figure_keeps_its_background_for_curves_in_the_same_range(monkeypatch):
@@ -218,13 +219,17 @@ def test_cycle_figure_keeps_its_background_for_curves_in_the_same_range(monkeypa
     assert len(figure.backgrounds) == 1
     head = first[: first.index('id="curves-figure_1"')]
     assert second.startswith(head) and second != first
-    names = [plots.CYCLE_ROWS[row][0][joint] for row in rows for joint in plots.JOINTS]
-    clinical = [plots.CYCLE_SCALES[name][:2] for name in names]
+    cells = list(np.ndindex(figure.axes.shape))  # the panels and the empty cells, in order
+    names = [figure.panels.get(cell) for cell in cells]
+    assert names.count(None) == 2  # the pelvis has no moment or power
+    clinical = [plots.CYCLE_SCALES[name][:2] if name else figure.EMPTY for name in names]
     assert next(iter(figure.backgrounds)) == tuple(clinical)
     figure.draw(_cycles(4.0), {})
     assert len(figure.backgrounds) == 2
     wide = next(reversed(figure.backgrounds))
-    for (r, c), name, (low, high) in zip(np.ndindex(figure.axes.shape), names, wide, strict=True):
+    for (r, c), name, (low, high) in zip(cells, names, wide, strict=True):
+        if name is None:
+            continue
         assert figure.axes[r, c].get_ylim() == figure.back_axes[r, c].get_ylim() == (low, high)
         clinical_low, clinical_high, step = plots.CYCLE_SCALES[name]
         assert low < clinical_low and high > clinical_high

@@ -37,6 +37,7 @@ SPEED_CLASS = ("Speed Class", "Dimensionless Speed")
 #: angle is the pelvis-relative ``hip_flexion_deg`` (Plug-in Gait's); the seed's HAT-relative
 #: ``hip_flexion_hat_deg`` has no Plug-in Gait counterpart and gets no corridor.
 CORRIDOR_VARIABLES: dict[str, tuple[str, str, float]] = {
+    "pelvis_tilt_deg": ("Joint Rotations", "Pelvic Ant/Posterior Tilt", 1.0),
     "hip_flexion_deg": ("Joint Rotations", "Hip Flex/Extension", 1.0),
     "knee_flexion_deg": ("Joint Rotations", "Knee Flex/Extension", 1.0),
     "ankle_dorsiflexion_deg": ("Joint Rotations", "Ankle Dorsi/Plantarflexion", 1.0),

@@ -44,10 +44,18 @@ CORRIDOR_COLOUR = "#d9d9d9"  # the normative mean ± 1 SD, behind the sides' own
 SIDE_NAMES = {"r": "right", "l": "left"}
 SOURCE_MARKERS = {"plate": "s", "file": "o", "zeni": "^"}
 
-#: Rows of the cycle figure: (variable suffix per joint, axis label).
+#: Columns of the cycle figure: the pelvis, then the joints from proximal to distal.
+CYCLE_COLUMNS = ("pelvis", *JOINTS)
+#: Rows of the cycle figure: (variable suffix per column, axis label); a row without a column's
+#: variable leaves that panel empty (the pelvis has a tilt but no joint moment or power).
 CYCLE_ROWS = {
     "angle": (
-        {"hip": "hip_flexion_deg", "knee": "knee_flexion_deg", "ankle": "ankle_dorsiflexion_deg"},
+        {
+            "pelvis": "pelvis_tilt_deg",
+            "hip": "hip_flexion_deg",
+            "knee": "knee_flexion_deg",
+            "ankle": "ankle_dorsiflexion_deg",
+        },
         "angle (deg)",
     ),
     "moment": ({j: f"{j}_moment_Nm_kg" for j in JOINTS}, "moment (N·m/kg)"),
@@ -58,9 +66,11 @@ CYCLE_ROWS = {
 #: variable so that reports compare at a glance: these are pyCGM2's fixed panel limits (hip
 #: flexion −20…70°, knee −15…75°, ankle −30…30°, hip extensor moment −2…3 N·m/kg, hip power
 #: −3…3 W/kg), each widened where a feature's ±3 SD flagging band (METHODS §12) reaches past
-#: it, and ranges that hold normal gait for the others. A trial's curves beyond them widen the
-#: axis by whole steps.
+#: it, and ranges that hold normal gait for the others (pelvic tilt: Schwartz et al. 2008's
+#: corridors ± 3 SD at every speed, −4.4…36.8°). A trial's curves beyond them widen the axis by
+#: whole steps.
 CYCLE_SCALES = {
+    "pelvis_tilt_deg": (-10.0, 40.0, 10.0),
     "hip_flexion_deg": (-30.0, 70.0, 20.0),
     "knee_flexion_deg": (-15.0, 80.0, 20.0),
     "ankle_dorsiflexion_deg": (-35.0, 30.0, 10.0),
@@ -212,13 +222,18 @@ class _LayeredFigure:
 
 
 class _CycleFigure(_LayeredFigure):
-    """Angles (and moments and powers) of hip, knee, ankle over the cycle, both sides.
+    """Pelvic tilt and the angles (and moments and powers) of hip, knee, ankle over the cycle,
+    both sides: one column per :data:`CYCLE_COLUMNS`, one row per quantity; a panel whose row
+    has no variable for its column is left empty.
 
     Layered (:class:`_LayeredFigure`; the axes are about 85 % of its drawing): each axis shows
     its clinical range (:data:`CYCLE_SCALES`), widened only for curves beyond it
     (:func:`_scale_limits`), so every trial whose curves stay inside those ranges shares one
     background.
     """
+
+    #: The y range of an empty panel (never shown; the layers' axes take one range each).
+    EMPTY = (0.0, 1.0)
 
     def __init__(self, rows: Sequence[str], speed_class: str | None = None) -> None:
         self.rows = rows
@@ -229,17 +244,23 @@ class _CycleFigure(_LayeredFigure):
         self.foot_off: dict[tuple[int, int, str], Any] = {}
         self.bands: dict[tuple[int, int, str], Any] = {}
         self.normative: dict[tuple[int, int], list[float]] = {}
-        for r, row in enumerate(rows):
-            variables, label = CYCLE_ROWS[row]
-            for c, joint in enumerate(JOINTS):
-                self.normative[r, c] = self._background_axes(
-                    self.back_axes[r, c], r, joint, variables[joint], label
-                )
-                ax = self.axes[r, c]
-                ax.set_xlim(0, 100)
-                for side, colour in SIDE_COLOURS.items():
-                    (self.lines[r, c, side],) = ax.plot([], [], color=colour, lw=1.5)
-                    self.foot_off[r, c, side] = ax.axvline(0.0, color=colour, ls=":", lw=1)
+        #: (row, column) → variable of every panel drawn
+        self.panels = {
+            (r, c): CYCLE_ROWS[row][0][column]
+            for r, row in enumerate(rows)
+            for c, column in enumerate(CYCLE_COLUMNS)
+            if column in CYCLE_ROWS[row][0]
+        }
+        for r, c in np.ndindex(self.back_axes.shape):
+            if (r, c) not in self.panels:
+                self.back_axes[r, c].set_axis_off()
+                continue
+            self.normative[r, c] = self._background_axes(self.back_axes[r, c], r, c)
+            ax = self.axes[r, c]
+            ax.set_xlim(0, 100)
+            for side, colour in SIDE_COLOURS.items():
+                (self.lines[r, c, side],) = ax.plot([], [], color=colour, lw=1.5)
+                self.foot_off[r, c, side] = ax.axvline(0.0, color=colour, ls=":", lw=1)
         proxies = [
             Line2D([], [], color=colour, lw=1.5, label=SIDE_NAMES[side])
             for side, colour in SIDE_COLOURS.items()
@@ -249,22 +270,22 @@ class _CycleFigure(_LayeredFigure):
     def _layer(self) -> tuple[Figure, np.ndarray]:
         fig = Figure(figsize=(11.0, self.height), dpi=80)
         FigureCanvasAgg(fig)
-        axes = fig.subplots(len(self.rows), 3, squeeze=False)
+        axes = fig.subplots(len(self.rows), len(CYCLE_COLUMNS), squeeze=False)
         fig.subplots_adjust(
-            left=0.07,
+            left=0.06,
             right=0.99,
             top=1 - 0.35 / self.height,
             bottom=0.5 / self.height,
-            wspace=0.25,
+            wspace=0.3,
             hspace=0.35,
         )
         return fig, axes
 
-    def _background_axes(
-        self, ax: Any, r: int, joint: str, variable: str, label: str
-    ) -> list[float]:
-        """Title, labels, ticks and the normative corridor of one panel; the corridor's y extent
-        (mean ± 1 SD)."""
+    def _background_axes(self, ax: Any, r: int, c: int) -> list[float]:
+        """Title, labels, ticks and the normative corridor of panel (r, c); the corridor's y
+        extent (mean ± 1 SD). The row's first panel carries its axis label, the column's last
+        its % cycle axis."""
+        variable = self.panels[r, c]
         extent = []
         band = None if self.speed_class is None else corridor(variable, self.speed_class)
         if band is not None:
@@ -274,12 +295,13 @@ class _CycleFigure(_LayeredFigure):
         ax.axhline(0.0, color="0.8", lw=0.6)
         ax.set_xlim(0, 100)
         ax.set_xticks([0, 20, 40, 60, 80, 100])
-        last = r == len(self.rows) - 1
-        row = self.rows[r]
+        last = r == max(pr for pr, pc in self.panels if pc == c)
+        first = c == min(pc for pr, pc in self.panels if pr == r)
+        row, column = self.rows[r], CYCLE_COLUMNS[c]
         _style(
             ax,
-            f"{joint} {row}",
-            label if joint == JOINTS[0] else None,
+            "pelvic tilt" if column == "pelvis" else f"{column} {row}",
+            CYCLE_ROWS[row][1] if first else None,
             "% gait cycle" if last else None,
         )
         ax.tick_params(labelbottom=last)  # one % cycle axis under each column
@@ -292,29 +314,31 @@ class _CycleFigure(_LayeredFigure):
         stance_percent: Mapping[str, float | None],
     ) -> str:
         limits = []
-        for r, row in enumerate(self.rows):
-            variables, _ = CYCLE_ROWS[row]
-            for c, joint in enumerate(JOINTS):
-                ax = self.axes[r, c]
-                shown = [np.asarray(self.normative[r, c])]
-                for side, colour in SIDE_COLOURS.items():
-                    key = (r, c, side)
-                    if key in self.bands:
-                        self.bands.pop(key).remove()
-                    curves = normalised.get(side, {}).get(variables[joint], np.empty((0, 101)))
-                    stats = _mean_sd(curves)
-                    if stats is None:
-                        self.lines[key].set_data([], [])
-                    else:
-                        mean, sd = stats
-                        self.lines[key].set_data(PERCENT, mean)
-                        self.bands[key] = _band(ax, PERCENT, mean - sd, mean + sd, colour)
-                        shown += [mean - sd, mean + sd]
-                    off = stance_percent.get(side)
-                    self.foot_off[key].set_visible(off is not None)
-                    if off is not None:
-                        self.foot_off[key].set_xdata([off, off])
-                limits.append(_scale_limits(shown, CYCLE_SCALES[variables[joint]]))
+        for r, c in np.ndindex(self.axes.shape):
+            variable = self.panels.get((r, c))
+            if variable is None:
+                limits.append(self.EMPTY)
+                continue
+            ax = self.axes[r, c]
+            shown = [np.asarray(self.normative[r, c])]
+            for side, colour in SIDE_COLOURS.items():
+                key = (r, c, side)
+                if key in self.bands:
+                    self.bands.pop(key).remove()
+                curves = normalised.get(side, {}).get(variable, np.empty((0, 101)))
+                stats = _mean_sd(curves)
+                if stats is None:
+                    self.lines[key].set_data([], [])
+                else:
+                    mean, sd = stats
+                    self.lines[key].set_data(PERCENT, mean)
+                    self.bands[key] = _band(ax, PERCENT, mean - sd, mean + sd, colour)
+                    shown += [mean - sd, mean + sd]
+                off = stance_percent.get(side)
+                self.foot_off[key].set_visible(off is not None)
+                if off is not None:
+                    self.foot_off[key].set_xdata([off, off])
+            limits.append(_scale_limits(shown, CYCLE_SCALES[variable]))
         return self._svg(tuple(limits), limits)
 
 
