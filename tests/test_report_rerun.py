@@ -242,3 +242,90 @@ def test_trial_without_joint_centres_still_records_markers_and_loads(sim, tmp_pa
     entities = read_entities(path)
     assert {"/world/markers", "/world/grf/r", "/plots/grf_N/y/l"} <= set(entities)
     assert not {"/world/legs", "/world/planar_model", "/plots/angle_deg/hip/r"} & set(entities)
+
+
+# --- the saved layout: readable y axes, the whole walk in the 3-D view (issue 20 item 4) -------
+
+
+@pytest.mark.parametrize(
+    ("low", "high"),
+    [(-86.1, 40.2), (-31.6, 40.2), (-67.9, 57.6), (0.0, 950.0), (-0.4, 0.3), (3.0, 1234.0)],
+)
+def test_readable_range_holds_the_data_between_labelled_ticks(low, high):
+    """Analytic: the range takes in [low, high]; without its pad its ends are whole multiples of
+    a power of ten s (the viewer's labelled ticks, so at least two are inside) with at most
+    MAX_TICK_STEPS steps of s, and s is the largest power of ten not above the span unless that
+    would give more steps."""
+    from pipeline.report.rerun import MAX_TICK_STEPS, TICK_PAD, readable_range
+
+    a, b = readable_range(low, high)
+    assert a <= low and high <= b
+    inner = (b - a) / (1 + 2 * TICK_PAD)
+    a, b = a + TICK_PAD * inner, b - TICK_PAD * inner
+    finest = 10.0 ** np.floor(np.log10(high - low))
+    step = next(s for s in (finest, 10 * finest) if round((b - a) / s) <= MAX_TICK_STEPS)
+    for end in (a, b):
+        assert end / step == pytest.approx(round(end / step), abs=1e-9)
+    assert 1 <= round((b - a) / step) <= MAX_TICK_STEPS
+
+
+def test_end_transient_does_not_set_the_scale_of_a_real_trial(stage_cache):
+    """PiG FlatFoot-Full (real data): the right hip moment's first frames are the filter's end
+    transient (−86 N·m beside ±35 N·m over the rest of the trial); the panel's range leaves the
+    samples within one cutoff period of the record's ends out, so that it labels tens, not a
+    lone "0" (the defect seen in the web viewer)."""
+    from pipeline.report.rerun import end_transient_frames, panels
+
+    results = trial_results(
+        shared_path("btkdata", "PiG", "PiG_Motion-FlatFoot-Full.c3d"), stage_cache
+    )
+    hip = results.dynamics.dynamics.r_hip_moment_Nm
+    edge = end_transient_frames(results)
+    assert edge >= 1 and np.nanmin(hip[:edge]) < 2 * np.nanmin(hip[edge:-edge])
+    rows = panels(time_series(results), {"moment_Nm": edge, "power_W": edge})
+    (low, high) = next(span for folder, _, span in rows["moment_Nm"] if folder.endswith("/hip"))
+    assert np.nanmin(hip[:edge]) < low < np.nanmin(hip[edge:-edge])
+    assert high - low <= 120.0  # tens labelled: at most MAX_TICK_STEPS steps of 10 (+ pad)
+
+
+def test_every_panel_of_the_sim_has_labelled_ticks(sim):
+    """Every time-series panel of the simulated walk spans 2 to MAX_TICK_STEPS + 1 multiples of
+    a power of ten (the viewer's labels), and the vertical GRF's axis does not cross below
+    zero by its margin alone."""
+    from pipeline.report.rerun import MAX_TICK_STEPS, TICK_PAD, panels
+
+    for row in panels(time_series(sim)).values():
+        for folder, _, (a, b) in row:
+            inner = (b - a) / (1 + 2 * TICK_PAD)
+            step = 10.0 ** np.floor(np.log10(inner / MAX_TICK_STEPS * 0.999))
+            step = next(s for s in (step, 10 * step, 100 * step) if inner / s <= MAX_TICK_STEPS)
+            ticks = np.arange(np.ceil(a / step), np.floor(b / step) + 1)
+            assert 2 <= len(ticks) <= MAX_TICK_STEPS + 1, (folder, a, b)
+            if folder == "plots/grf_N/y":
+                assert a > -0.1 * (b - a)
+
+
+def test_the_eye_frames_the_whole_walk(sim):
+    """Geometry of the saved eye: every marker at the first and the last frame of the simulated
+    walk projects inside the planned field of view (VIEW_FOV_Y_DEG, VIEW_ASPECT) of a camera at
+    the eye's position looking at its target with the lab vertical up, from the subject's right
+    (+ lateral), so the viewer opens with the whole walk in view, none of it at an edge."""
+    from pipeline.report.rerun import VIEW_ASPECT, VIEW_FOV_Y_DEG, side_camera
+
+    eye = side_camera(sim)
+    position = np.asarray(eye.position.as_arrow_array().to_pylist()[0])
+    target = np.asarray(eye.look_target.as_arrow_array().to_pylist()[0])
+    axes = sim.trial.axes
+    look = (target - position) / np.linalg.norm(target - position)
+    assert np.dot(-look, axes.lateral) > 0.9  # from the right, nearly level
+    right = np.cross(look, axes.vertical)
+    right /= np.linalg.norm(right)
+    up = np.cross(right, look)
+    tangent = np.tan(np.radians(VIEW_FOV_Y_DEG) / 2)
+    for frame in (0, -1):
+        points = np.stack([m[frame] for m in sim.trial.markers.values()])
+        rel = points[np.all(np.isfinite(points), axis=1)] - position
+        depth = rel @ look
+        x = (rel @ right) / (depth * tangent * VIEW_ASPECT)
+        y = (rel @ up) / (depth * tangent)
+        assert np.all(np.abs(x) < 0.95) and np.all(np.abs(y) < 0.95), frame

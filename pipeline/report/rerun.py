@@ -19,12 +19,15 @@ axis. What the recording holds (entity paths):
   :func:`pipeline.report.video.video_frames`).
 
 A missing sample (a marker in a gap, a foot in swing) is left out of its frame rather than drawn
-at zero. The blueprint (3-D view beside the time-series panels) is saved in the file as the
-default layout. Telemetry is switched off through ``RERUN_TELEMETRY_ENABLED=false``.
+at zero. The blueprint (:func:`blueprint`: the 3-D view over the GRF beside the angle, moment
+and power panels; the eye framing the whole walk, :func:`side_camera`; y ranges the viewer labels,
+:func:`y_range`) is saved in the file as the default layout. Telemetry is switched off through
+``RERUN_TELEMETRY_ENABLED=false``.
 """
 
 from __future__ import annotations
 
+import math
 import os
 from pathlib import Path
 from typing import Any
@@ -236,60 +239,168 @@ def time_series(results: StageResults) -> dict[str, tuple[np.ndarray, str, tuple
     return out
 
 
-def y_range(values: list[np.ndarray]) -> tuple[float, float]:
-    """The plotted range of a panel: the data's extent with a 5 % margin."""
-    finite = np.concatenate([v[np.isfinite(v)] for v in values] or [np.zeros(1)])
+def readable_range(low: float, high: float) -> tuple[float, float]:
+    """A panel's y range around [low, high] that the viewer labels with at least two ticks.
+
+    The viewer labels its y axis at powers of ten only, and a step only when its lines are far
+    enough apart (about 18 px, measured in the headless web viewer): a range of 130 N·m in a
+    panel 145 px high labels only the 100s, and so shows a lone "0". The range is therefore
+    widened to whole multiples of a power of ten s, the largest not above the span, or of ten
+    times that when the range would hold more than :data:`MAX_TICK_STEPS` steps of s; and by
+    :data:`TICK_PAD` of itself beyond both, so that its end ticks are inside and labelled."""
+    span = high - low
+    if not np.isfinite(span) or span <= 0.0:
+        centre = 0.0 if not np.isfinite(low) else low
+        return centre - 1.0, centre + 1.0
+    step = 10.0 ** math.floor(math.log10(span))
+    if math.ceil(high / step) - math.floor(low / step) > MAX_TICK_STEPS:
+        step *= 10.0
+    low, high = step * math.floor(low / step), step * math.ceil(high / step)
+    pad = TICK_PAD * (high - low)
+    return low - pad, high + pad
+
+
+#: At most this many power-of-ten steps in a panel's range (:func:`readable_range`): in the
+#: layout of :func:`blueprint` at 1600 × 900 px a time-series panel plots about 220 px, 22 px
+#: a step, above the ~18 px at which the viewer still labels a step.
+MAX_TICK_STEPS = 10
+TICK_PAD = 0.03
+
+
+def y_range(values: list[np.ndarray], edge: int = 0) -> tuple[float, float]:
+    """The plotted range of a panel: the data's extent with a 5 % margin (not across zero),
+    made readable (:func:`readable_range`). ``edge`` samples at each end of the record are left
+    out of the extent (still drawn): the filter's end transients of the joint loads, whose
+    accelerations are least certain at the ends of a record (the end-point error, Vint &
+    Hinrichs 1996), would otherwise set the scale."""
+    inner = [v[edge : len(v) - edge] if len(v) > 2 * edge else v for v in values]
+    finite = np.concatenate([v[np.isfinite(v)] for v in inner] or [np.zeros(0)])
     low, high = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
     margin = 0.05 * (high - low) or 1.0
-    return low - margin, high + margin
+    # a margin does not cross zero: a quantity of one sign (a vertical GRF) keeps its axis
+    low = low - margin if low < 0.0 else max(0.0, low - margin)
+    high = high + margin if high > 0.0 else min(0.0, high + margin)
+    return readable_range(low, high)
+
+
+def end_transient_frames(results: StageResults) -> int:
+    """Frames at each end of the record that the joint loads' filter leaves uncertain: one period
+    of its cutoff (0 without a filtered dynamics)."""
+    dyn = results.dynamics
+    cutoff = None if dyn is None else dyn.filter.get("cutoff_hz")
+    if not cutoff:
+        return 0
+    return math.ceil(results.trial.point_rate_hz / float(cutoff))
+
+
+#: The 3-D view's framing (:func:`side_camera`): the viewer's vertical field of view (55°,
+#: measured on its screenshots: a subject of known height at a known distance), the
+#: width / height of its 3-D panel to plan for (about 1.3 in :func:`blueprint`'s layout at
+#: 1600 × 900 px, 1.8 with a video), and the space left around the walk.
+VIEW_FOV_Y_DEG = 55.0
+VIEW_ASPECT = 1.25
+VIEW_MARGIN_M = 0.4
+
+
+def walk_extent(trial: Trial) -> tuple[np.ndarray, np.ndarray] | None:
+    """The lab box (low, high corners) of every marker over the whole trial and the plates'
+    outlines, by the 0.5th and 99.5th percentiles of each axis so that one stray sample does not
+    set it; None without any finite point."""
+    clouds = [xyz.reshape(-1, 3) for xyz in trial.markers.values()]
+    clouds += [plate.corners_m for plate in trial.plates]
+    points = np.concatenate(clouds) if clouds else np.zeros((0, 3))
+    points = points[np.all(np.isfinite(points), axis=1)]
+    if not len(points):
+        return None
+    return np.percentile(points, 0.5, axis=0), np.percentile(points, 99.5, axis=0)
 
 
 def side_camera(results: StageResults):
-    """A 3-D eye to the subject's right looking at the middle of the walk, far enough to see it
-    all (about 45° across in a portrait panel), lab vertical up."""
+    """A 3-D eye to the subject's right that frames the whole walk at once: it looks at the
+    centre of the walk's extent (:func:`walk_extent`) from far enough that the extent along the
+    walking direction and the vertical, plus :data:`VIEW_MARGIN_M`, fit in the field of view
+    (:data:`VIEW_FOV_Y_DEG`, :data:`VIEW_ASPECT`); lab vertical up, the eye a little above the
+    centre so that the floor and the plates show."""
     import rerun.blueprint as rrb
 
     trial: Trial = results.trial
     axes = trial.axes
-    if results.centres is not None:
-        path = (results.centres.r_hjc + results.centres.l_hjc) / 2.0
+    extent = walk_extent(trial)
+    if extent is None:
+        low = high = np.zeros(3)
     else:
-        path = np.concatenate(list(trial.markers.values()) or [np.zeros((1, 3))])
-    along = path @ axes.forward
-    walked = float(np.nanmax(along) - np.nanmin(along)) if np.any(np.isfinite(along)) else 0.0
-    target = np.nan_to_num(np.nanmean(path, axis=0))
-    distance = max(4.0, 2.5 * (walked / 2.0 + 0.5))
-    position = target + distance * axes.lateral + 0.5 * axes.vertical
-    return rrb.EyeControls3D(position=position, look_target=target, eye_up=axes.vertical)
+        low, high = extent
+    corners = np.array(
+        [[a, b, c] for a in (low[0], high[0]) for b in (low[1], high[1]) for c in (low[2], high[2])]
+    )
+    along, up, side = (corners @ axis for axis in (axes.forward, axes.vertical, axes.lateral))
+    centre = (low + high) / 2.0
+    half_width = (along.max() - along.min()) / 2.0 + VIEW_MARGIN_M
+    half_height = (up.max() - up.min()) / 2.0 + VIEW_MARGIN_M
+    tangent = math.tan(math.radians(VIEW_FOV_Y_DEG) / 2.0)
+    distance = max(half_height / tangent, half_width / (VIEW_ASPECT * tangent))
+    distance += (side.max() - side.min()) / 2.0  # from the near side of the box
+    position = centre + distance * axes.lateral + 0.1 * distance * axes.vertical
+    return rrb.EyeControls3D(position=position, look_target=centre, eye_up=axes.vertical)
 
 
-def blueprint(series: dict[str, tuple[np.ndarray, str, Any]], with_video: bool, eye=None):
-    """The saved layout: the 3-D lab view (and the video) beside the time-series panels.
-
-    One row per quantity (angles, moments, powers, GRF), one panel per joint (GRF: forward x
-    and vertical y), both sides in each panel; y ranges fixed to the data so that the panels
-    open readable.
-    """
-    import rerun.blueprint as rrb
-
-    rows = []
+def panels(
+    series: dict[str, tuple[np.ndarray, str, Any]], edges: dict[str, int] | None = None
+) -> dict[str, list[tuple[str, str, tuple[float, float]]]]:
+    """The time-series panels by quantity folder (:data:`PANEL_ROWS`): (entity folder, title, y
+    range) of each joint (GRF: forward x and vertical y) that has data, both sides in one panel;
+    y ranges by :func:`y_range` (``edges``: quantity folder → samples at each end left out of
+    the range)."""
+    edges = edges or {}
+    out: dict[str, list[tuple[str, str, tuple[float, float]]]] = {}
     for quantity, parts, unit in PANEL_ROWS:
-        panels = []
         for part in parts:
             folder = f"plots/{quantity}/{part}"
             values = [v for path, (v, _, _) in series.items() if path.startswith(folder + "/")]
             if values:
                 what = {"x": "forward", "y": "vertical"}.get(part, part)
                 title = f"{what} {quantity.split('_')[0]} ({unit})"
-                axis = rrb.ScalarAxis(range=y_range(values))
-                panels.append(rrb.TimeSeriesView(origin=folder, name=title, axis_y=axis))
-        if panels:
-            rows.append(rrb.Horizontal(*panels))
+                out.setdefault(quantity, []).append(
+                    (folder, title, y_range(values, edges.get(quantity, 0)))
+                )
+    return out
+
+
+def blueprint(
+    series: dict[str, tuple[np.ndarray, str, Any]],
+    with_video: bool,
+    eye=None,
+    edges: dict[str, int] | None = None,
+):
+    """The saved layout: on the left the 3-D lab view (and the video) over the GRF panels, on
+    the right the angle, moment and power panels, one row each (:func:`panels`). Three rows give
+    each panel the height at which the viewer labels ten steps of its y axis; the 3-D view,
+    wider than high, frames the walk larger."""
+    import rerun.blueprint as rrb
+
+    rows = {
+        quantity: rrb.Horizontal(
+            *(
+                rrb.TimeSeriesView(origin=folder, name=title, axis_y=rrb.ScalarAxis(range=span))
+                for folder, title, span in row
+            )
+        )
+        for quantity, row in panels(series, edges).items()
+    }
     left = [rrb.Spatial3DView(origin="world", name="lab (3-D)", eye_controls=eye)]
+    shares = [3]
     if with_video:
         left.append(rrb.Spatial2DView(origin="video", name="video"))
+        shares.append(2)
+    if "grf_N" in rows:
+        left.append(rows.pop("grf_N"))
+        shares.append(2)
     return rrb.Blueprint(
-        rrb.Horizontal(rrb.Vertical(*left), rrb.Vertical(*rows), column_shares=[2, 3]),
+        rrb.Horizontal(
+            rrb.Vertical(*left, row_shares=shares),
+            rrb.Vertical(*rows.values()),
+            column_shares=[2, 3],
+        ),
         rrb.TimePanel(timeline=TIMELINE, play_state="paused", state="collapsed"),
         collapse_panels=True,
     )
@@ -337,7 +448,14 @@ def write_recording(path: Path, results: StageResults, video: Path | None = None
     series = time_series(results)
     frames = video_frames(video, trial) if video is not None else None
     rec = rr.RecordingStream(APPLICATION_ID, recording_id=f"{trial.session}/{trial.trial_id}")
-    _save_with_blueprint(rr, rec, path, blueprint(series, frames is not None, side_camera(results)))
+    edge = end_transient_frames(results)
+    layout = blueprint(
+        series,
+        frames is not None,
+        side_camera(results),
+        {"moment_Nm": edge, "power_W": edge},
+    )
+    _save_with_blueprint(rr, rec, path, layout)
     index = [rr.TimeColumn(TIMELINE, duration=trial.time_s)]
     _send_world(rec, index, results)
     for entity, (values, name, colour) in series.items():
