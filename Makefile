@@ -10,7 +10,7 @@ JOBS   ?= $(patsubst -j%,%,$(filter -j%,$(MAKEFLAGS)))
 FUZZ_MUTANTS ?= 5000
 FUZZ_SEED    ?= 20261213
 
-.PHONY: pipeline test bench lint fuzz clean setup wheel
+.PHONY: pipeline test bench lint fuzz clean setup wheel screenshots
 
 setup: $(STAMP)
 
@@ -39,6 +39,11 @@ fuzz: $(STAMP)
 wheel: $(STAMP)
 	rm -rf build dist
 	$(BIN)/python -m pip wheel --no-deps --quiet -w dist .
+
+# The README's images (docs/report.png, docs/viewer.png, docs/session.png) from a fresh run of
+# sample_data, in headless Chromium (/usr/bin/chromium; ../shared/BROWSER.md).
+screenshots: $(STAMP)
+	$(BIN)/python docs/screenshots.py
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
