@@ -216,3 +216,31 @@ def test_static_filter_notes_are_in_a_users_terms(static_out):
     for message in messages:
         assert not re.search(r"\bcolumn \d", message), message
         assert message.startswith(known) or message.startswith("no white-noise floor"), message
+
+
+def test_a_static_that_cannot_calibrate_says_why(tmp_path):
+    """A static that cannot calibrate (the simulated static as a TRC without its ASIS markers
+    and without the subject values its PROCESSING group gave) says so in its report, with the
+    calibration's reason, instead of an empty section."""
+    from pipeline.io.c3d import read_c3d
+    from pipeline.io.trc import write_trc
+
+    c3d = read_c3d(SIM / "walk_static.c3d")
+    keep = [k for k, label in enumerate(c3d.labels) if label not in ("LASI", "RASI")]
+    session = tmp_path / "in" / "nopelvis"
+    session.mkdir(parents=True)
+    write_trc(
+        session / "walk_static.trc",
+        [c3d.labels[k] for k in keep],
+        (c3d.points * c3d.point_scale_m)[:, keep],
+        c3d.point_rate_hz,
+    )
+    out = tmp_path / "out"
+    run_batch(discover([session]), out, load_config(), 1, ["html"], use_cache=False)
+    folder = out / "nopelvis" / "walk_static"
+    html = (folder / "report.html").read_text(encoding="utf-8")
+    reason = json.loads((folder / "summary.json").read_text())["stages"]["calibration"]["reason"]
+    assert reason.startswith("static calibration failed")
+    found = re.search(r'data-empty="static">([^<]*)<', html)
+    assert found is not None and reason in found.group(1).replace("&#39;", "'")
+    assert "data-static" not in html
