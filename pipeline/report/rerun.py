@@ -243,8 +243,8 @@ def readable_range(low: float, high: float) -> tuple[float, float]:
     """A panel's y range around [low, high] that the viewer labels with at least two ticks.
 
     The viewer labels its y axis at powers of ten only, and a step only when its lines are far
-    enough apart (about 18 px, measured in the headless web viewer): a range of 130 N·m in a
-    panel 145 px high labels only the 100s, and so shows a lone "0". The range is therefore
+    enough apart: a range a little over a hundred N·m in a panel of the old four-row layout
+    labelled only the 100s, and so showed a lone "0". The range is therefore
     widened to whole multiples of a power of ten s, the largest not above the span, or of ten
     times that when the range would hold more than :data:`MAX_TICK_STEPS` steps of s; and by
     :data:`TICK_PAD` of itself beyond both, so that its end ticks are inside and labelled."""
@@ -260,9 +260,9 @@ def readable_range(low: float, high: float) -> tuple[float, float]:
     return low - pad, high + pad
 
 
-#: At most this many power-of-ten steps in a panel's range (:func:`readable_range`): in the
-#: layout of :func:`blueprint` at 1600 × 900 px a time-series panel plots about 220 px, 22 px
-#: a step, above the ~18 px at which the viewer still labels a step.
+#: At most this many power-of-ten steps in a panel's range (:func:`readable_range`): a panel of
+#: :func:`blueprint`'s three rows, in a window the size of docs/viewer.png, still labels every
+#: step of ten (checked in the headless web viewer, docs/screenshots.py).
 MAX_TICK_STEPS = 10
 TICK_PAD = 0.03
 
@@ -293,10 +293,11 @@ def end_transient_frames(results: StageResults) -> int:
     return math.ceil(results.trial.point_rate_hz / float(cutoff))
 
 
-#: The 3-D view's framing (:func:`side_camera`): the viewer's vertical field of view (55°,
-#: measured on its screenshots: a subject of known height at a known distance), the
-#: width / height of its 3-D panel to plan for (about 1.3 in :func:`blueprint`'s layout at
-#: 1600 × 900 px, 1.8 with a video), and the space left around the walk.
+#: The 3-D view's framing (:func:`side_camera`): the viewer's vertical field of view (that of its
+#: default eye, as its screenshots show a subject of known height at a known distance), the
+#: width / height of its 3-D panel to plan for (the narrower of :func:`blueprint`'s layouts, the
+#: one without a video, in a window the size of docs/viewer.png), and the space left around the
+#: walk.
 VIEW_FOV_Y_DEG = 55.0
 VIEW_ASPECT = 1.25
 VIEW_MARGIN_M = 0.4
