@@ -193,6 +193,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         ),
         "knee_cluster": choice("thigh", "shank", doc="cluster carrying a static-calibrated knee"),
         "ankle_cluster": choice("foot", "shank", doc="cluster carrying a static-calibrated ankle"),
+        "foot_flat": boolean("3-D model: the static's heel taken at the toe's height"),
     },
     "planar": {
         "method": choice("rigid_chain", "joint_centres", doc="how q is found"),
@@ -374,12 +375,14 @@ class SubjectSettings:
 
 @dataclass(frozen=True)
 class JointsSettings:
-    """``[joints]``: hip-centre regression and the clusters of static-calibrated centres."""
+    """``[joints]``: hip-centre regression, the clusters of static-calibrated centres and the
+    3-D model's static foot."""
 
     hjc: str
     davis_angles: str
     knee_cluster: str
     ankle_cluster: str
+    foot_flat: bool
 
 
 @dataclass(frozen=True)

@@ -259,9 +259,11 @@ def test_every_stage_is_listed_when_the_trial_stops_early(tmp_path, monkeypatch)
 
 
 def test_the_stages_are_those_design_5_names():
-    """Convention (DESIGN §5 names the stages a trial result lists, in data-flow order)."""
+    """Convention (DESIGN §5 names the stages a trial result lists, in data-flow order; the 3-D
+    model, which reads only the joint centres, right after them, DESIGN §1)."""
     design = ("ingest", "calibration", "joints", "planar", "signals", "dynamics", "muscles")
-    assert STAGES == (*design, "analysis")
+    assert tuple(s for s in STAGES if s != "model_3d") == (*design, "analysis")
+    assert STAGES.index("model_3d") == STAGES.index("joints") + 1
 
 
 def test_a_full_run_lists_every_stage_and_a_static_trial_stays_ok(tmp_path):

@@ -148,6 +148,7 @@ def _stage_chain(
     if results.centres.stature is not None:  # the head top's default height, flagged as such
         subject = {**trial.subject, "height_m": results.centres.stature}
         trial = results.trial = replace(trial, subject=subject)
+    _model_3d_stage(results, settings)
     try:
         kin = planar_kinematics(
             results.centres,
@@ -201,6 +202,27 @@ def _stage_chain(
         }
         _muscle_stage(results, settings)
     return results
+
+
+def _model_3d_stage(results: StageResults, settings: Settings) -> None:
+    """The 3-D model beside the planar one (DESIGN §7), from the same joint centres; skipped
+    with the reason when its markers are missing, as not applying to a trial without Plug-in
+    Gait leg markers."""
+    from ..stages.model_3d import model_3d, model_3d_applies
+
+    trial = results.trial
+    try:
+        results.model_3d = model_3d(
+            trial, results.centres, results.calibration, settings.joints.foot_flat
+        )
+    except TrialError as err:
+        entry: dict[str, Any] = {"status": "skipped", "reason": err.cause}
+        if not model_3d_applies(trial):
+            entry["applies"] = False
+            entry["reason"] = f"no Plug-in Gait leg markers ({err.cause})"
+        results.stages["model_3d"] = entry
+        return
+    results.stages["model_3d"] = {"status": "ok", **results.model_3d.summary()}
 
 
 def _signals_stage(results: StageResults, settings: Settings) -> TrialSignals:

@@ -38,6 +38,14 @@ _VICON_NAMES: tuple[tuple[str, str, bool, float], ...] = (
 _VICON_ANGLES: tuple[tuple[str, str], ...] = (
     ("thigh_rotation_rad", "ThighRotation"),
     ("shank_rotation_rad", "ShankRotation"),
+    ("tibial_torsion_rad", "TibialTorsion"),
+)
+#: The foot's static offsets Plug-in Gait computes on the static (METHODS §17): Vicon Nexus
+#: writes them in radians (``.vsk``, its C3D ``PROCESSING``), Workstation in degrees (``.mp``, its
+#: C3D ``PROCESSING``), as the shared files show (Nexus ≈ 0.16, Workstation 13.6 and −0.66).
+_VICON_OFFSETS: tuple[tuple[str, str], ...] = (
+    ("static_plantar_flexion_rad", "StaticPlantFlex"),
+    ("static_rotation_offset_rad", "StaticRotOff"),
 )
 _SIDE_PREFIXES = {"r": ("R", "Right"), "l": ("L", "Left")}
 
@@ -109,7 +117,9 @@ def _number(value: Any) -> float | None:
     return float(array[0]) if array.size and np.isfinite(array[0]) else None
 
 
-def subject_values_from_vicon(params: Mapping[str, Any]) -> dict[str, float]:
+def subject_values_from_vicon(
+    params: Mapping[str, Any], offsets_in_radians: bool = False
+) -> dict[str, float]:
     """Vicon subject measurements (``.vsk``, ``.mp`` or C3D ``PROCESSING``) as SI values.
 
     Keys: ``mass_kg``, ``height_m``, ``r_leg_length_m``, ``l_leg_length_m``,
@@ -118,8 +128,12 @@ def subject_values_from_vicon(params: Mapping[str, Any]) -> dict[str, float]:
     Names match case-insensitively and without spaces (``Marker Diameter``); a side value
     (``LLegLength`` or ``LeftLegLength``) wins over a value for both sides (``LegLength``).
     Millimetres become metres. A value of 0 (or below) means "not measured" and is left out.
-    The Plug-in Gait ``ThighRotation``/``ShankRotation`` offsets (degrees, either sign) become
-    ``{side}_thigh_rotation_rad`` and ``{side}_shank_rotation_rad``.
+    The Plug-in Gait ``ThighRotation``/``ShankRotation``/``TibialTorsion`` offsets (degrees,
+    either sign) become ``{side}_thigh_rotation_rad``, ``{side}_shank_rotation_rad`` and
+    ``{side}_tibial_torsion_rad``; the foot's ``StaticPlantFlex``/``StaticRotOff`` become
+    ``{side}_static_plantar_flexion_rad`` and ``{side}_static_rotation_offset_rad``
+    (radians when ``offsets_in_radians``, the files of Vicon Nexus; degrees otherwise,
+    :data:`_VICON_OFFSETS`). A 0 is "not given" and is left out.
     """
     by_key: dict[str, float] = {}
     for name, raw in params.items():
@@ -145,12 +159,13 @@ def subject_values_from_vicon(params: Mapping[str, Any]) -> dict[str, float]:
             value = first(*(prefix + base for prefix in prefixes), base)
             if value is not None:
                 values[f"{side}_{key}"] = value * scale
-    for key, base in _VICON_ANGLES:
+    for key, base in (*_VICON_ANGLES, *_VICON_OFFSETS):
         for side, prefixes in _SIDE_PREFIXES.items():
             found = [by_key.get(_name_key(p + base)) for p in prefixes] + [
                 by_key.get(_name_key(base))
             ]
             angle = next((v for v in found if v is not None), None)
             if angle:  # 0 means no offset: nothing to record
-                values[f"{side}_{key}"] = float(np.radians(angle))
+                in_radians = offsets_in_radians and (key, base) in _VICON_OFFSETS
+                values[f"{side}_{key}"] = float(angle if in_radians else np.radians(angle))
     return values

@@ -163,6 +163,9 @@ class Calibration:
     static_ankle_rad: dict[str, float]
     c7_vertex_local_m: np.ndarray | None = None  # head top in the trunk frame (C7-only sets)
     notes: list[str] = field(default_factory=list)
+    #: the 3-D model's foot offsets computed on the static, side → (StaticPlantFlex,
+    #: StaticRotOff) in rad (pipeline.stages.foot_offsets); empty with the reason in notes
+    foot_offsets_rad: dict[str, tuple[float, float]] = field(default_factory=dict)
 
     def reconstruct(self, name: str, markers: Mapping[str, np.ndarray]) -> np.ndarray:
         """The calibrated point ``name`` in a trial, (T, 3) lab frame, by the cluster's rigid fit.

@@ -13,6 +13,7 @@ from .trial import Trial
 if TYPE_CHECKING:  # the stages are imported where they run (a batch worker imports them once)
     from ..stages.cycles import Cycle
     from ..stages.dynamics import TrialDynamics
+    from ..stages.model_3d import Model3D
     from ..stages.muscles import MuscleForces
     from ..stages.planar import Kinematics
     from ..stages.signal_stage import TrialSignals
@@ -25,6 +26,7 @@ STAGES = (
     "ingest",
     "calibration",
     "joints",
+    "model_3d",
     "planar",
     "signals",
     "dynamics",
@@ -77,6 +79,7 @@ class StageResults:
     stages: dict[str, dict[str, Any]]
     calibration: Calibration | None = None
     centres: JointCentres | None = None
+    model_3d: Model3D | None = None
     kinematics: Kinematics | None = None
     signals: TrialSignals | None = None
     dynamics: TrialDynamics | None = None

@@ -45,6 +45,7 @@ from ..model.subject import as_float, missing_value, plausible_measurements, ses
 from ..model.trial import SIDES, Sourced, Trial
 from . import joints, planar
 from . import subject_measure as measure
+from .foot_offsets import static_foot_offsets
 
 #: Tracking clusters per segment: canonical names (``{S}`` = R or L) of markers that move with
 #: the segment: Plug-in Gait wand and joint markers, the OpenSim gait2354 three-marker clusters
@@ -216,6 +217,11 @@ def calibrate(static: Trial, settings: JointsSettings, gravity_m_s2: float) -> C
     sag = planar.sagittal_points(centres, static.axes, markers)
     static_ankle = {s: float(np.nanmean(kin.angles_rad[f"{s}_ankle_dorsiflexion"])) for s in SIDES}
     notes.append(f"floor from the {floor_how}")
+    try:
+        foot_offsets = static_foot_offsets(markers, centres, vertical, settings.foot_flat, name)
+    except TrialError as err:
+        foot_offsets = {}
+        notes.append(f"no static foot offsets for the 3-D model: {err.cause}")
     return Calibration(
         trial_id=name,
         subject=subject,
@@ -228,4 +234,5 @@ def calibrate(static: Trial, settings: JointsSettings, gravity_m_s2: float) -> C
         static_ankle_rad=static_ankle,
         c7_vertex_local_m=c7_vertex,
         notes=notes,
+        foot_offsets_rad=foot_offsets,
     )

@@ -123,10 +123,11 @@ def _subject_layers(
         layers.append(("subject.toml", subject.read_subject_toml(toml, path.name)))
     for vsk_path in sorted(path.parent.glob("*.vsk")):
         layers.append(
-            (f"vsk:{vsk_path.name}", vsk.subject_values_from_vicon(vsk.read_vsk(vsk_path)))
+            (f"vsk:{vsk_path.name}", vsk.subject_values_from_vicon(vsk.read_vsk(vsk_path), True))
         )
     if c3d is not None and c3d.parameters.get("PROCESSING"):
-        values = vsk.subject_values_from_vicon(c3d.parameters["PROCESSING"])
+        software = " ".join(map(str, c3d.param("MANUFACTURER", "SOFTWARE", []) or []))
+        values = vsk.subject_values_from_vicon(c3d.parameters["PROCESSING"], "Nexus" in software)
         if values:
             layers.append(("c3d:PROCESSING", values))
     for mp_path in sorted(path.parent.glob("*.mp")):

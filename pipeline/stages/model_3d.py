@@ -1,0 +1,141 @@
+"""The ``model_3d`` stage: the 3-D lower-body model with Plug-in Gait's definitions beside the
+planar one (DESIGN §1, §7; METHODS §17), from the same joint centres.
+
+It builds the segment frames (:mod:`pipeline.stages.segments_3d`) with the foot's static offsets
+and the tibial torsion as subject values, and the joint angles (:mod:`pipeline.stages.angles_3d`).
+
+Which foot offsets (``StaticPlantFlex``, ``StaticRotOff``). They are a calibration: Plug-in Gait
+computes them on the static and Vicon's outputs of the motion trials use that static's values.
+So the session's static gives them, its stored value (``PROCESSING`` or ``.vsk`` of the static;
+0 is Vicon's "not computed yet") else the value computed on it
+(:mod:`pipeline.stages.foot_offsets`); the motion file's own stored value counts only when the
+session has no usable static (a motion file's copy can come from another calibration of the
+subject). Every value found is reported with its source, the one used first.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..errors import TrialError
+from ..model.centres import Calibration, JointCentres, marker_or_none
+from ..model.segments import SegmentFrame
+from ..model.trial import SIDES, Trial
+from .angles_3d import clinical_angles
+from .segments_3d import heel_line, segment_frames, static_foot
+
+#: The foot offsets as subject keys (``{side}_`` prefixed), in the order of a (plantarflexion,
+#: rotation) pair.
+FOOT_OFFSET_KEYS = ("static_plantar_flexion_rad", "static_rotation_offset_rad")
+
+#: Leg markers of the Plug-in Gait set; a trial with none of them is not a Plug-in Gait trial
+#: and the model does not apply to it (its skip does not make the trial partial).
+PIG_LEG_MARKERS = ("THI", "KNE", "TIB", "ANK")
+
+
+@dataclass
+class Model3D:
+    """The 3-D model of one trial: segment frames (lab, m), angles (deg, DESIGN §4 names) and
+    the subject values it used, each with its source."""
+
+    time_s: np.ndarray
+    segments: dict[str, SegmentFrame]
+    angles_deg: dict[str, np.ndarray]
+    foot_offsets: dict[str, dict[str, Any]] = field(default_factory=dict)
+    tibial_torsion: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """``kinematics_3d.csv`` columns (DESIGN §4)."""
+        return {"time_s": self.time_s, **self.angles_deg}
+
+    def summary(self) -> dict[str, Any]:
+        """The ``summary.json`` record of the stage."""
+        return {"foot_offsets": self.foot_offsets, "tibial_torsion": self.tibial_torsion}
+
+
+def _stored(subject: Mapping[str, Any], key: str) -> tuple[float, str] | None:
+    item = subject.get(key)
+    if item is None or not getattr(item, "value", item):
+        return None
+    return float(getattr(item, "value", item)), getattr(item, "source", "given")
+
+
+def foot_offsets(
+    side: str, motion_subject: Mapping[str, Any], calibration: Calibration | None
+) -> dict[str, Any]:
+    """The side's foot offsets (rad) and every value found, in the order of the module's rule:
+    ``{"used": (plantarflexion, rotation), "source": …, "found": {source: (p, r)}}``."""
+    found: dict[str, tuple[float, float]] = {}
+    keys = [f"{side}_{key}" for key in FOOT_OFFSET_KEYS]
+    if calibration is not None:
+        stored = [_stored(calibration.subject, key) for key in keys]
+        if all(stored):
+            found[f"static {calibration.trial_id} ({stored[0][1]})"] = (
+                stored[0][0],
+                stored[1][0],
+            )
+        if side in calibration.foot_offsets_rad:
+            found[f"computed on static {calibration.trial_id}"] = calibration.foot_offsets_rad[side]
+    stored = [_stored(motion_subject, key) for key in keys]
+    if all(stored):
+        found[f"this trial ({stored[0][1]})"] = (stored[0][0], stored[1][0])
+    if not found:
+        return {"used": (0.0, 0.0), "source": "none found: 0 (no static, none stored)", "found": {}}
+    source, used = next(iter(found.items()))
+    return {"used": used, "source": source, "found": found}
+
+
+def model_3d_applies(trial: Trial) -> bool:
+    """Whether the trial carries any Plug-in Gait leg marker (else the model does not apply)."""
+    return any(
+        marker_or_none(trial.markers, side.upper() + suffix) is not None
+        for side in SIDES
+        for suffix in PIG_LEG_MARKERS
+    )
+
+
+def model_3d(
+    trial: Trial,
+    centres: JointCentres,
+    calibration: Calibration | None,
+    foot_flat: bool = False,
+) -> Model3D:
+    """The stage: segment frames and angles of ``trial`` from its joint centres.
+
+    ``trial.subject`` is the trial's merged with the static's (as the joints stage had it);
+    ``calibration`` the session's static calibration, for the foot offsets. A static trial's feet
+    are its anatomical feet (:func:`pipeline.stages.segments_3d.static_foot`), as Vicon outputs
+    them there, with ``foot_flat`` (``[joints] foot_flat``) as in its calibration. Raises TrialError
+    (the stage is skipped with its reason) when a marker a frame needs is missing.
+    """
+    offsets = {side: foot_offsets(side, trial.subject, calibration) for side in SIDES}
+    torsion = {}
+    for side in SIDES:
+        stored = _stored(trial.subject, f"{side}_tibial_torsion_rad")
+        value, source = stored if stored else (0.0, "none given: 0")
+        torsion[side] = {"rad": value, "source": source}
+    frames, ankle_tibiae = segment_frames(
+        trial.markers,
+        centres,
+        {side: offsets[side]["used"] for side in SIDES},
+        {side: torsion[side]["rad"] for side in SIDES},
+        trial.trial_id,
+    )
+    if not np.isfinite(frames["pelvis"].axes).any():
+        raise TrialError(trial.trial_id, "the pelvis frame is never defined")
+    if trial.is_static:  # the standing foot is the anatomical one (its offsets' definition)
+        for side in SIDES:
+            line = heel_line(
+                centres.point(f"{side}_toe"),
+                centres.point(f"{side}_heel"),
+                trial.axes.vertical,
+                foot_flat,
+            )
+            tibia = ankle_tibiae[f"{side}_tibia"]
+            frames[f"{side}_foot"] = static_foot(centres.point(f"{side}_toe"), line, tibia.axes)
+    angles = clinical_angles(frames, ankle_tibiae, trial.axes)
+    return Model3D(centres.time_s, frames, angles, offsets, torsion)

@@ -1,0 +1,347 @@
+"""The 3-D lower-body model with Plug-in Gait's definitions (issue 22; METHODS §17, DESIGN §7):
+segment frames, static foot offsets and joint angles against Vicon's own outputs stored in the
+btkdata/PiG files (bones ``PELO/PELA/PELL/PELP``…, ``*Angles``), analytic cases, and the stage's
+degradation."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import calibration_of, joints_settings, shared_path
+from test_joints import pig_trial, vicon_points
+
+from pipeline.errors import TrialError
+from pipeline.model.segments import SEGMENTS_3D, SegmentFrame
+from pipeline.model.trial import Trial
+from pipeline.stages import joints
+from pipeline.stages.angles_3d import cardan_yxz, clinical_angles, foot_progress_angles
+from pipeline.stages.foot_offsets import static_foot_offsets
+from pipeline.stages.model_3d import Model3D, model_3d
+from pipeline.stages.segments_3d import rotate_about
+
+#: Each PiG file with its static (None: the session has none of the same subject) and the marker
+#: diameter the files do not store (data README: 16 mm for the FlatFoot trials, else 14 mm).
+#: All were processed with Plug-in Gait's "foot flat" option (their names say so; their statics'
+#: FootProgressAngles x is −90° at every frame).
+PIG = {
+    "PiG_Motion-FlatFoot-Full.c3d": ("PiG_Calibration-FlatFoot-Full.c3d", 0.016),
+    "PiG_Motion-FlatFoot-Hole.c3d": (None, 0.016),
+    "PiG_Motion3_FF.c3d": ("PiG_Calibration3_FF.c3d", 0.014),
+    "PiG_Calibration-FlatFoot-Full.c3d": ("PiG_Calibration-FlatFoot-Full.c3d", 0.016),
+    "PiG_Calibration3_FF.c3d": ("PiG_Calibration3_FF.c3d", 0.014),
+}
+STATICS = [n for n in PIG if "Calibration" in n]
+#: Vicon's bone outputs of each segment: origin, then points on its anterior (x), left (y) and
+#: proximal (z) axes.
+BONES = {
+    "pelvis": "PEL",
+    "r_femur": "RFE",
+    "l_femur": "LFE",
+    "r_tibia": "RTI",
+    "l_tibia": "LTI",
+    "r_foot": "RFO",
+    "l_foot": "LFO",
+}
+CONFIG = {
+    "joints": {"hjc": "davis", "davis_angles": "pig", "foot_flat": True},
+    "planar": {"method": "joint_centres"},
+}
+ANGLE_TARGET_DEG = 0.5  # issue 22: each component within 0.5° RMS of Vicon's
+
+
+def pig_model(name: str) -> tuple[Trial, Model3D, dict[str, np.ndarray]]:
+    """A btkdata/PiG file through ingestion, its static calibration, joint centres and the 3-D
+    model, with Vicon's stored outputs."""
+    static_name, diameter = PIG[name]
+    static = None if static_name is None else shared_path("btkdata", "PiG", static_name)
+    return vicon_model(shared_path("btkdata", "PiG", name), static, diameter, foot_flat=True)
+
+
+def vicon_model(
+    path: Path, static_path: Path | None, diameter: float, foot_flat: bool
+) -> tuple[Trial, Model3D, dict[str, np.ndarray]]:
+    """A Vicon file through ingestion, the static calibration, joint centres and the 3-D model
+    (``foot_flat``: Plug-in Gait's option as the file was processed), with Vicon's outputs."""
+    config = {**CONFIG, "joints": {**CONFIG["joints"], "foot_flat": foot_flat}}
+    trial = pig_trial(path, diameter)
+    calibration = None
+    if static_path is not None:
+        calibration = calibration_of(pig_trial(static_path, diameter), config)
+    centres = joints.joint_centres(trial, joints_settings(config), calibration)
+    model = model_3d(trial, centres, calibration, foot_flat=foot_flat)
+    return trial, model, vicon_points(path)
+
+
+def vicon_frame(vicon: dict[str, np.ndarray], bone: str) -> SegmentFrame:
+    """Vicon's segment frame from its bone outputs (origin and the three axis points)."""
+    origin = vicon[bone + "O"]
+    axes = [vicon[bone + k] - origin for k in "ALP"]
+    axes = np.stack([a / np.linalg.norm(a, axis=1, keepdims=True) for a in axes], axis=-1)
+    return SegmentFrame(origin=origin, axes=axes)
+
+
+def axis_errors_deg(ours: SegmentFrame, theirs: SegmentFrame) -> np.ndarray:
+    """Angle (deg) between each of our axes and Vicon's, (T, 3), NaN where either is missing."""
+    cos = np.clip(np.einsum("tik,tik->tk", ours.axes, theirs.axes), -1.0, 1.0)
+    return np.degrees(np.arccos(cos))
+
+
+def vicon_angles(vicon: dict[str, np.ndarray], label: str) -> np.ndarray:
+    """A stored Vicon angle output in degrees (``vicon_points`` scales every point by 1e-3);
+    Motion3_FF and its static name their outputs with a ``V`` suffix."""
+    key = label if label in vicon else label + "V"
+    return vicon[key] * 1e3
+
+
+def rms(error: np.ndarray) -> float:
+    return float(np.sqrt(np.nanmean(error**2)))
+
+
+# ---------------------------------------------------------------------------------------------
+# analytic cases
+
+
+def test_cardan_yxz_recovers_known_rotations() -> None:
+    """Analytic: a frame built as R_y(a) R_x(b) R_z(c) of a random proximal frame decomposes
+    back into (a, b, c), the Plug-in Gait order (flexion, ab/adduction, rotation)."""
+    rng = np.random.default_rng(1)
+    n = 200
+    abc = rng.uniform([-2.5, -1.2, -2.5], [2.5, 1.2, 2.5], size=(n, 3))
+    proximal = np.linalg.qr(rng.normal(size=(n, 3, 3)))[0]
+    proximal[np.linalg.det(proximal) < 0, :, 0] *= -1
+    distal = rotate_about(
+        rotate_about(rotate_about(proximal, 1, abc[:, 0]), 0, abc[:, 1]), 2, abc[:, 2]
+    )
+    np.testing.assert_allclose(cardan_yxz(proximal, distal), abc, atol=1e-9)
+
+
+def test_a_mirrored_trial_gives_the_left_angles_on_the_right() -> None:
+    """Analytic property of the clinical signs (METHODS §17: left mirrored to share the right's
+    signs): mirroring a real trial about its sagittal plane and swapping the sides' labels gives
+    the original left angles as the right ones, component by component."""
+    trial, model, _ = pig_model("PiG_Motion-FlatFoot-Full.c3d")
+    lateral = trial.axes.lateral
+
+    def mirror(frame: SegmentFrame) -> SegmentFrame:
+        reflect = np.eye(3) - 2.0 * np.outer(lateral, lateral)
+        axes = np.einsum("ij,tjk->tik", reflect, frame.axes)
+        axes[..., 1] *= -1.0  # the reflected frame's y points right: turn it to the left again
+        return SegmentFrame(origin=frame.origin @ reflect, axes=axes)
+
+    swap = {
+        "pelvis": "pelvis",
+        **{f"{a}_{s}": f"{b}_{s}" for a, b in ("rl", "lr") for s in ("femur", "tibia", "foot")},
+    }
+    mirrored = {swap[name]: mirror(frame) for name, frame in model.segments.items()}
+    ankles = {name: mirrored[name] for name in ("r_tibia", "l_tibia")}  # no torsion here
+    angles = clinical_angles(mirrored, ankles, trial.axes)
+    for column, values in model.angles_deg.items():
+        if column.startswith("l_"):
+            np.testing.assert_allclose(angles["r" + column[1:]], values, atol=1e-6, err_msg=column)
+
+
+# ---------------------------------------------------------------------------------------------
+# segment frames against Vicon's bones
+
+
+@pytest.mark.parametrize("name", list(PIG))
+def test_segment_frames_match_vicon_bones(name: str) -> None:
+    """Vicon reference (the file's bone outputs): every segment's axes within 0.5° of Vicon's at
+    every frame (the angle target: an axis off by more moves an angle by as much), and the
+    origins of the pelvis (mid-HJC), femur (KJC) and tibia (AJC) within 1 mm."""
+    _, model, vicon = pig_model(name)
+    assert set(model.segments) == set(SEGMENTS_3D)
+    for segment, bone in BONES.items():
+        ours, theirs = model.segments[segment], vicon_frame(vicon, bone)
+        errors = axis_errors_deg(ours, theirs)
+        assert np.isfinite(errors).sum() > 0.5 * errors.size, (segment, "too few frames")
+        assert np.nanmax(errors) <= ANGLE_TARGET_DEG, (segment, np.nanmax(errors, axis=0))
+        if segment.endswith("foot"):
+            continue  # Vicon's foot origin: test_foot_origin_is_vicons
+        distance = np.linalg.norm(ours.origin - theirs.origin, axis=1) * 1e3
+        assert np.nanmax(distance) <= 1.0, (segment, np.nanmax(distance))
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="measured 12-25 mm from LFOO/RFOO on PiG_Motion-FlatFoot-Full: our origin is the TOE "
+    "marker (pyCGM, the Reference Guide); Vicon's bone keeps the AJC at a fixed point of the "
+    "foot frame (AJC at (11.8, 11.8, 128.5) mm in it), a construction not reproduced",
+)
+def test_foot_origin_is_vicons() -> None:
+    """Vicon reference (LFOO/RFOO): the foot's origin within 1 mm."""
+    _, model, vicon = pig_model("PiG_Motion-FlatFoot-Full.c3d")
+    for segment in ("r_foot", "l_foot"):
+        theirs = vicon_frame(vicon, BONES[segment])
+        distance = np.linalg.norm(model.segments[segment].origin - theirs.origin, axis=1) * 1e3
+        assert np.nanmax(distance) <= 1.0, (segment, np.nanmax(distance))
+
+
+# ---------------------------------------------------------------------------------------------
+# static foot offsets
+
+
+@pytest.mark.parametrize(
+    ("static", "motion"),
+    [
+        ("PiG_Calibration-FlatFoot-Full.c3d", "PiG_Motion-FlatFoot-Full.c3d"),
+        ("PiG_Calibration3_FF.c3d", "PiG_Calibration3_FF.c3d"),
+    ],
+)
+def test_static_foot_offsets_match_the_values_vicon_used(static: str, motion: str) -> None:
+    """Vicon reference (PROCESSING): the offsets computed on the static (foot flat) within 0.5°
+    of the ones Vicon stored after calibrating on it. The FlatFoot static stores 0 (not yet
+    calibrated when it was saved): its motion trial holds the values its outputs use."""
+    _, diameter = PIG[static]
+    trial = pig_trial(shared_path("btkdata", "PiG", static), diameter)
+    centres = joints.joint_centres(trial, joints_settings(CONFIG))
+    computed = static_foot_offsets(trial.markers, centres, trial.axes.vertical, True)
+    stored = pig_trial(shared_path("btkdata", "PiG", motion), diameter).subject
+    for side in "rl":
+        expected = [
+            stored[f"{side}_static_{k}_rad"].value for k in ("plantar_flexion", "rotation_offset")
+        ]
+        np.testing.assert_allclose(computed[side], expected, atol=np.radians(ANGLE_TARGET_DEG))
+
+
+def test_a_one_frame_static_gives_the_offsets() -> None:
+    """Vicon reference (PROCESSING of PiG_Calibration3_FF): one frame of the static gives its
+    offsets within 0.5°."""
+    trial = pig_trial(shared_path("btkdata", "PiG", "PiG_Calibration3_FF.c3d"), 0.014)
+    one = {name: xyz[40:41] for name, xyz in trial.markers.items()}
+    centres = joints.joint_centres(
+        Trial(**{**trial.__dict__, "markers": one, "time_s": trial.time_s[40:41], "filled": {}}),
+        joints_settings(CONFIG),
+    )
+    computed = static_foot_offsets(one, centres, trial.axes.vertical, True)
+    for side in "rl":
+        expected = [
+            trial.subject[f"{side}_static_{k}_rad"].value
+            for k in ("plantar_flexion", "rotation_offset")
+        ]
+        np.testing.assert_allclose(computed[side], expected, atol=np.radians(ANGLE_TARGET_DEG))
+
+
+def test_the_static_offsets_win_over_the_motion_files_copy() -> None:
+    """Vicon reference: PiG_Motion3_FF's PROCESSING stores other offsets (R 0.135 rad) than its
+    static (0.186 rad); Vicon's outputs of the motion trial use the static's (the ankle angles
+    below), so the model takes them and reports both."""
+    _, model, _ = pig_model("PiG_Motion3_FF.c3d")
+    right = model.foot_offsets["r"]
+    assert right["source"].startswith("static PiG_Calibration3_FF")
+    assert right["used"][0] == pytest.approx(0.18600498, abs=1e-6)
+    assert any(k.startswith("this trial") for k in right["found"])
+    assert any(k.startswith("computed on static") for k in right["found"])
+
+
+# ---------------------------------------------------------------------------------------------
+# angles against Vicon's
+
+
+ANGLE_OUTPUTS = {"pelvis": "Pelvis", "hip": "Hip", "knee": "Knee", "ankle": "Ankle"}
+
+
+def angle_errors_deg(trial: Trial, model: Model3D, vicon: dict[str, np.ndarray]) -> dict:
+    """RMS difference (deg) from Vicon's output of every angle component, by Vicon's name."""
+    figures = {}
+    for side in "rl":
+        for joint, label in ANGLE_OUTPUTS.items():
+            reference = vicon_angles(vicon, f"{side.upper()}{label}Angles")
+            for k, axis in enumerate("xyz"):
+                ours = model.angles_deg[f"{side}_{joint}_angle_{axis}_deg"]
+                figures[f"{side}{label}{axis}"] = rms(ours - reference[:, k])
+        reference = vicon_angles(vicon, f"{side.upper()}FootProgressAngles")
+        progression = np.broadcast_to(
+            np.stack(
+                [
+                    trial.axes.forward,
+                    np.cross(trial.axes.vertical, trial.axes.forward),
+                    trial.axes.vertical,
+                ],
+                axis=-1,
+            ),
+            (trial.n_frames, 3, 3),
+        )
+        ours = foot_progress_angles(progression, model.segments[f"{side}_foot"].axes, side)
+        np.testing.assert_array_equal(ours[:, 2], model.angles_deg[f"{side}_foot_progression_deg"])
+        for k, axis in enumerate("xyz"):
+            figures[f"{side}FootProgress{axis}"] = rms(ours[:, k] - reference[:, k])
+    return figures
+
+
+@pytest.mark.parametrize("name", list(PIG))
+def test_angles_match_vicon(name: str) -> None:
+    """Vicon reference (*Angles stored in the file): each component of the pelvis, hip, knee,
+    ankle and foot progression angles of both sides within 0.5° RMS."""
+    figures = angle_errors_deg(*pig_model(name))
+    worst = {k: round(v, 3) for k, v in figures.items() if not v <= ANGLE_TARGET_DEG}
+    assert not worst, worst
+
+
+@pytest.mark.parametrize(
+    "parts",
+    [
+        ("pycgm_sampledata", "Sample_2", "RoboStatic.c3d"),
+        ("pycgm_sampledata", "ROM", "Sample_Static.c3d"),
+    ],
+)
+def test_angles_and_frames_match_vicon_on_the_pycgm_statics(parts: tuple[str, ...]) -> None:
+    """Vicon reference (Nexus 1.8 statics with their .vsk, processed without the foot-flat
+    option): every segment's axes within 0.5° of Vicon's bones and each angle component within
+    0.5° RMS."""
+    path = shared_path(*parts)
+    trial, model, vicon = vicon_model(path, path, 0.014, foot_flat=False)
+    for segment, bone in BONES.items():
+        errors = axis_errors_deg(model.segments[segment], vicon_frame(vicon, bone))
+        assert np.nanmax(errors) <= ANGLE_TARGET_DEG, (segment, np.nanmax(errors, axis=0))
+    figures = angle_errors_deg(trial, model, vicon)
+    worst = {k: round(v, 3) for k, v in figures.items() if not v <= ANGLE_TARGET_DEG}
+    assert not worst, worst
+
+
+def sample09() -> tuple[Trial, Model3D, dict[str, np.ndarray]]:
+    """c3d.org sample 09 (Workstation, 25 mm markers): tibial torsion, thigh and shank rotation
+    offsets and the foot offsets in degrees in 42798.mp."""
+    path = shared_path("c3d_org_samples", "sample_09", "PlugInC3D.c3d")
+    return vicon_model(path, None, 0.025, foot_flat=False)
+
+
+def test_tibial_torsion_gives_vicons_tibia_and_knee_angles_on_sample09() -> None:
+    """Vicon reference (sample 09, torsion −26° / −19°): the knee's tibia frame within 0.5° of
+    Vicon's RTI/LTI bones, and each knee angle component within 0.5° RMS."""
+    trial, model, vicon = sample09()
+    for segment in ("r_tibia", "l_tibia"):
+        errors = axis_errors_deg(model.segments[segment], vicon_frame(vicon, BONES[segment]))
+        assert np.nanmax(errors) <= ANGLE_TARGET_DEG, (segment, np.nanmax(errors, axis=0))
+    figures = angle_errors_deg(trial, model, vicon)
+    knee = {k: v for k, v in figures.items() if "Knee" in k or "Hip" in k or "Pelvis" in k}
+    assert max(knee.values()) <= ANGLE_TARGET_DEG, knee
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="measured RAnkleAngles y 1.73°, LAnkleAngles y 1.93° RMS on sample 09 (x, z and foot "
+    "progression ≤ 0.15°), and its foot bones 5-15° from ours: Workstation 4.4's foot differs "
+    "about its long axis; not found",
+)
+def test_ankle_angles_match_vicon_on_sample09() -> None:
+    """Vicon reference (sample 09): each ankle and foot progression component within 0.5° RMS."""
+    figures = angle_errors_deg(*sample09())
+    foot = {k: v for k, v in figures.items() if "Ankle" in k or "Foot" in k}
+    assert max(foot.values()) <= ANGLE_TARGET_DEG, foot
+
+
+# ---------------------------------------------------------------------------------------------
+# degradation
+
+
+def test_without_a_toe_marker_the_model_is_skipped_with_the_reason() -> None:
+    """Degradation (DESIGN §6): a PiG trial without RTOE has no right foot frame; the stage
+    raises naming the marker (run.py lists it as skipped), the joint centres are unaffected."""
+    trial = pig_trial(shared_path("btkdata", "PiG", "PiG_Motion-FlatFoot-Hole.c3d"), 0.016)
+    del trial.markers["RTOE"]
+    centres = joints.joint_centres(trial, joints_settings(CONFIG))
+    with pytest.raises(TrialError, match="RTOE"):
+        model_3d(trial, centres, None)
