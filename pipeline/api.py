@@ -56,10 +56,10 @@ class ProcessedTrial:
     stages : dict
         Stage name → ``{"status": "ok" | "skipped", "reason": …}`` with what the stage
         recorded, as in ``summary.json``: every stage of :data:`pipeline.model.results.STAGES`
-        (``"ingest"``, ``"calibration"``, ``"joints"``, ``"planar"``, ``"signals"``,
-        ``"dynamics"``, ``"muscles"``, ``"analysis"``) in the order they run, a stage that
-        does not apply to the trial (a static trial's dynamics) with ``"applies": False``.
-        Empty for a failed trial.
+        (``"ingest"``, ``"calibration"``, ``"joints"``, ``"model_3d"``, ``"planar"``,
+        ``"signals"``, ``"dynamics"``, ``"muscles"``, ``"analysis"``) in the order they run, a
+        stage that does not apply to the trial (a static trial's dynamics) with
+        ``"applies": False``. Empty for a failed trial.
     results : pipeline.batch.run.StageResults or None
         The stages' own results (joint centres, kinematics, dynamics, muscles); None for a
         failed trial.
@@ -102,7 +102,8 @@ class ProcessedTrial:
     def tables(self) -> dict[str, pd.DataFrame]:
         """The trial's CSV tables (DESIGN §4) as pandas DataFrames, by file name without
         ``.csv``: ``"joint_centres"``, ``"kinematics"``, ``"dynamics"``, ``"muscles"``,
-        ``"grf"``, ``"cycles"``, those the trial's stages allow. Each has the columns of its
+        ``"grf"``, ``"cycles"``, ``"kinematics_3d"``, ``"cycles_3d"``, those the trial's stages
+        allow. Each has the columns of its
         file in the same order; a value that cannot exist (a foot in swing has no COP) is NaN
         (an empty cell in the file). Empty for a failed trial.
 
@@ -110,8 +111,10 @@ class ProcessedTrial:
         --------
         >>> import pipeline
         >>> result = pipeline.process("sample_data/sim_normal/walk.c3d")
-        >>> list(result.tables)
+        >>> list(result.tables)[:6]
         ['joint_centres', 'kinematics', 'dynamics', 'muscles', 'grf', 'cycles']
+        >>> list(result.tables)[6:]
+        ['kinematics_3d', 'cycles_3d']
         >>> kinematics = result.tables["kinematics"]
         >>> kinematics.columns[:4].tolist()
         ['time_s', 'head_x_m', 'head_y_m', 'hat_angle_deg']
@@ -169,8 +172,8 @@ class ProcessedTrial:
         >>> with tempfile.TemporaryDirectory() as out:
         ...     folder = result.write(out, outputs=["csv"])
         ...     sorted(p.name for p in folder.iterdir())
-        ['cycles.csv', 'dynamics.csv', 'grf.csv', 'joint_centres.csv', 'kinematics.csv',
-         'muscles.csv', 'summary.json']
+        ['cycles.csv', 'cycles_3d.csv', 'dynamics.csv', 'grf.csv', 'joint_centres.csv',
+         'kinematics.csv', 'kinematics_3d.csv', 'muscles.csv', 'summary.json']
         """
         if self._outputs is None:
             raise TrialError(self.path.name, self.cause)

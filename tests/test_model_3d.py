@@ -345,3 +345,56 @@ def test_without_a_toe_marker_the_model_is_skipped_with_the_reason() -> None:
     centres = joints.joint_centres(trial, joints_settings(CONFIG))
     with pytest.raises(TrialError, match="RTOE"):
         model_3d(trial, centres, None)
+
+
+# ---------------------------------------------------------------------------------------------
+# the stage in a run: outputs and degradation
+
+
+def test_kinematics_3d_and_cycles_3d_through_the_api() -> None:
+    """Vicon reference and convention (DESIGN §4): ``pipeline.process`` on a PiG motion trial
+    with its static gives ``kinematics_3d`` with DESIGN §4's columns, each angle within 0.5° RMS
+    of Vicon's, and ``cycles_3d`` in cycles.csv's long format with the 3-D variables."""
+    import pipeline
+
+    path = shared_path("btkdata", "PiG", "PiG_Motion-FlatFoot-Full.c3d")
+    result = pipeline.process(
+        path,
+        static=path.with_name("PiG_Calibration-FlatFoot-Full.c3d"),
+        subject={"marker_diameter_mm": 16.0},
+        config={"joints": {"foot_flat": True}},
+    )
+    assert result.stages["model_3d"]["status"] == "ok"
+    table = result.tables["kinematics_3d"]
+    expected = ["time_s"]
+    for side in "rl":
+        for joint in ("pelvis", "hip", "knee", "ankle"):
+            expected += [f"{side}_{joint}_angle_{axis}_deg" for axis in "xyz"]
+        expected.append(f"{side}_foot_progression_deg")
+    assert table.columns.tolist() == expected
+    vicon = vicon_points(path)
+    for side in "rl":
+        reference = vicon_angles(vicon, f"{side.upper()}KneeAngles")
+        for k, axis in enumerate("xyz"):
+            error = table[f"{side}_knee_angle_{axis}_deg"].to_numpy() - reference[:, k]
+            assert rms(error) <= ANGLE_TARGET_DEG, (side, axis)
+    cycles = result.tables["cycles_3d"]
+    assert cycles.columns.tolist() == result.tables["cycles"].columns.tolist()
+    assert set(cycles["variable"]) == {name[2:] for name in expected[1:]}
+    assert set(cycles["side"]) == {"r", "l"}
+    assert cycles.groupby(["side", "variable", "cycle"]).size().eq(101).all()
+
+
+def test_the_opensim_trial_runs_the_planar_model_without_the_3d_one() -> None:
+    """Degradation (DESIGN §6, issue 22 item 5): the OpenSim walk has thigh and shank clusters,
+    no Plug-in Gait leg markers: the 3-D model is skipped with the reason, as not applying (the
+    trial is not made partial by it), and the planar model runs as before."""
+    import pipeline
+
+    path = shared_path("opensim_gait2354", "subject01_walk1.trc")
+    result = pipeline.process(path, static=path.with_name("subject01_static.trc"))
+    stage = result.stages["model_3d"]
+    assert stage["status"] == "skipped" and stage["applies"] is False
+    assert "Plug-in Gait" in stage["reason"] and "KNE" in stage["reason"]
+    assert result.stages["planar"]["status"] == "ok"
+    assert "kinematics" in result.tables and "kinematics_3d" not in result.tables

@@ -49,6 +49,8 @@ class Analysis:
     ``spatiotemporal``,
     ``reference_point``, ``basis_dominance`` and ``dynamics`` (with its normative peaks) are the
     records ``summary.json`` holds; ``notes`` says what could not be computed and why.
+    ``normalised_3d`` is ``normalised``'s counterpart for the 3-D model (``cycles_3d.csv``:
+    ``pelvis_angle_x_deg`` … ``foot_progression_deg``), empty when it did not run.
     """
 
     derivatives: Derivatives | None = None
@@ -60,6 +62,7 @@ class Analysis:
     basis_dominance: list[dict[str, Any]] = field(default_factory=list)
     dynamics: dict[str, Any] | None = None
     notes: list[str] = field(default_factory=list)
+    normalised_3d: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
 
 
 @dataclass

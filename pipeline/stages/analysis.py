@@ -1,7 +1,8 @@
 """The analysis stage (DESIGN §1): what one trial's stage results say over its gait cycles.
 
 Between the dynamics and the report: the gait cycles from the events used
-(:mod:`pipeline.stages.cycles`), the sagittal curves normalised to 0–100 % of each cycle, the
+(:mod:`pipeline.stages.cycles`), the sagittal curves normalised to 0–100 % of each cycle (and the
+3-D model's, :func:`cycle_curves_3d`), the
 spatiotemporal parameters (:mod:`pipeline.stages.spatiotemporal`), the reference-point table of the
 measured hip centres (:func:`pipeline.stages.planar.reference_point_analysis`), the basis-function
 dominance of the joint angles (Flashner et al. 1987, :mod:`pipeline.stages.basis`), the dynamics'
@@ -47,6 +48,19 @@ def cycle_curves(results: StageResults) -> dict[str, dict[str, np.ndarray]]:
                     own[f"{j}_{quantity}_{unit}_kg"] = per_kg
         curves[side] = own
     return curves
+
+
+def cycle_curves_3d(results: StageResults) -> dict[str, dict[str, np.ndarray]]:
+    """Per side, the (T,) curves of the 3-D model that go into ``cycles_3d.csv``: its
+    ``kinematics_3d.csv`` angles without the side prefix (``hip_angle_x_deg`` …,
+    ``foot_progression_deg``); empty when the model did not run."""
+    if results.model_3d is None:
+        return {}
+    angles = results.model_3d.angles_deg
+    return {
+        side: {name[2:]: values for name, values in angles.items() if name.startswith(f"{side}_")}
+        for side in SIDES
+    }
 
 
 def angle_dominance(
@@ -95,6 +109,9 @@ def analyse(results: StageResults) -> Analysis:
             out.notes.append(results.signals.no_q)
     curves = cycle_curves(results)
     out.normalised = normalised_cycles(kin.time_s, curves, out.cycles)
+    if results.model_3d is not None:
+        curves_3d = cycle_curves_3d(results)
+        out.normalised_3d = normalised_cycles(results.model_3d.time_s, curves_3d, out.cycles)
     if trial.is_static or not trial.events_used:
         return out
     missing = np.full(kin.time_s.shape, np.nan)
