@@ -171,6 +171,25 @@ def test_writing_recordings_leaves_no_thread_behind(sim, sim_recording, tmp_path
     assert threads() - before < 2, (before, threads())
 
 
+def test_segment_frames_of_the_3d_model_as_arrows(sim, sim_recording):
+    """Convention (DESIGN §4, issue 22 item 4): each 3-D segment's x, y, z axes at its origin,
+    AXIS_LENGTH_M long, at every frame where the segment is defined."""
+    from pipeline.model.segments import SEGMENTS_3D
+    from pipeline.report.rerun import AXIS_LENGTH_M
+
+    entities = read_entities(sim_recording)
+    frame = sim.trial.n_frames // 2
+    for name in SEGMENTS_3D:
+        arrows = entities[f"/world/segments_3d/{name}"]
+        segment = sim.model_3d.segments[name]
+        np.testing.assert_allclose(
+            arrows["Arrows3D:origins"][frame], [segment.origin[frame]] * 3, atol=1e-6
+        )
+        np.testing.assert_allclose(
+            arrows["Arrows3D:vectors"][frame], segment.axes[frame].T * AXIS_LENGTH_M, atol=1e-6
+        )
+
+
 def test_planar_model_lies_in_the_sagittal_plane_of_the_lab(sim, sim_recording):
     legs = read_entities(sim_recording)["/world/planar_model"]
     frame = 100

@@ -15,12 +15,17 @@ SEGMENTS_3D = ("pelvis", "r_femur", "r_tibia", "r_foot", "l_femur", "l_tibia", "
 class SegmentFrame:
     """One segment's anatomical frame at every frame of a trial, in the laboratory frame (m).
 
-    ``origin`` is (n, 3): the segment's origin where Plug-in Gait places it (the point of its
-    ``*O`` bone output, e.g. ``LFEO``). ``axes`` is (n, 3, 3), ``axes[i, :, k]`` the k-th unit
-    axis at frame i, so that ``axes[i]`` rotates segment coordinates into the laboratory's:
-    x anterior, y to the left of the segment, z proximal (along the segment, from its distal
-    towards its proximal joint), Plug-in Gait's naming for both sides. Frames where a defining
-    marker is missing are NaN.
+    ``origin`` is (n, 3): the segment's origin where Plug-in Gait places it, the point of its
+    ``*O`` bone output: the pelvis midway between the hip centres (``PELO``), the femur at the
+    KJC (``LFEO``), the tibia at the AJC (``LTIO``); the foot at the TOE marker (Vicon's
+    ``LFOO`` is not: pipeline.stages.segments_3d). ``axes`` is (n, 3, 3), ``axes[i, :, k]``
+    the k-th unit axis at frame i, so that ``axes[i]`` rotates segment coordinates into the
+    laboratory's, as Vicon's bone points ``*A``, ``*L``, ``*P`` (verified on the btkdata/PiG
+    files): x anterior, y to the subject's left on both sides (lateral on the left segments,
+    medial on the right ones), z along the segment from its distal towards its proximal joint.
+    The foot follows Plug-in Gait's own naming: z from the toe back towards the ankle, x dorsal
+    (≈ up), y to the left. The tibia is the knee's (Vicon's ``LTI*``: tibial torsion removed).
+    Frames where a defining marker is missing are NaN.
     """
 
     origin: np.ndarray

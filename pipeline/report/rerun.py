@@ -11,7 +11,9 @@ axis. What the recording holds (entity paths):
   top), ``world/planar_model`` the 7-segment planar model from :attr:`Kinematics.points` drawn in
   its sagittal plane, placed in the lab at the lateral position of the mid-hip,
   ``world/plates`` the plate outlines (static) and ``world/grf/r|l`` the GRF arrows at the COP,
-  1 m per body weight (per 1000 N when the body mass is not known);
+  1 m per body weight (per 1000 N when the body mass is not known); ``world/segments_3d/<segment>``
+  the 3-D model's segment frames (DESIGN §7) as three arrows of :data:`AXIS_LENGTH_M` from the
+  segment's origin along its x, y and z axes (colours :data:`AXIS_COLOURS`);
 * ``plots/<quantity>/<joint>/r|l`` — joint angles (deg), moments (N·m), powers (W), and
   ``plots/grf_N/<x|y>/r|l`` the measured GRF in the sagittal frame (``r_est`` / ``l_est``: the
   GRF estimated from kinematics);
@@ -49,6 +51,10 @@ PANEL_ROWS = (
     ("power_W", JOINTS, "W"),
     ("grf_N", ("x", "y"), "N"),  # sagittal: forward, vertical
 )
+#: The 3-D model's segment axes in the recording: length (m) and colour of x, y, z (not the
+#: sides' red and green).
+AXIS_LENGTH_M = 0.1
+AXIS_COLOURS = ((230, 140, 30), (150, 80, 200), (40, 110, 220))
 #: Each leg as one strip through its points (the foot closed back to the AJC).
 LEG_CHAIN = ("hjc", "kjc", "ajc", "heel", "toe", "ajc")
 
@@ -96,6 +102,23 @@ def send_strips(rec, entity: str, index, strips: np.ndarray, colours) -> None:
             strips=np.ascontiguousarray(strips[rows, cols]),  # (K, P, 3): rerun's numpy path
             colors=np.asarray(colours, dtype=np.uint8)[cols],
         ).partition(frame_lengths(keep)),
+    )
+
+
+def send_axes(rec, entity: str, index, origin: np.ndarray, axes: np.ndarray) -> None:
+    """A segment frame (origin (T, 3), axes (T, 3, 3) as columns) as three arrows per frame;
+    frames where it is undefined are left out."""
+    rr = _rerun()
+    keep = np.all(np.isfinite(origin), axis=1) & np.all(np.isfinite(axes), axis=(1, 2))
+    vectors = np.swapaxes(axes[keep], 1, 2).reshape(-1, 3) * AXIS_LENGTH_M
+    rec.send_columns(
+        entity,
+        index,
+        rr.Arrows3D.columns(
+            origins=np.repeat(origin[keep], 3, axis=0),
+            vectors=vectors,
+            colors=np.tile(np.asarray(AXIS_COLOURS, dtype=np.uint8), (int(keep.sum()), 1)),
+        ).partition(3 * keep.astype(int)),
     )
 
 
@@ -157,6 +180,9 @@ def _send_world(rec, index, results: StageResults) -> None:
                 colors=np.tile(SIDE_COLOURS[side], (int(keep.sum()), 1)).astype(np.uint8),
             ).partition(keep.astype(int)),
         )
+    if results.model_3d is not None:
+        for name, frame in results.model_3d.segments.items():
+            send_axes(rec, f"world/segments_3d/{name}", index, frame.origin, frame.axes)
     centres = results.centres
     if centres is None:
         return
