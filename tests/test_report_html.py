@@ -34,8 +34,8 @@ from pipeline.io.trc import write_trc
 CHROMIUM = Path("/usr/bin/chromium")
 HOSTILE = "<script>alert(1)</script>"
 HOSTILE_SESSION = "lab<img src=x onerror=alert(2)>"
-PLOTS = {"timeline", "cycles", "grf", "residual", "muscles"}
-PLOTS_WITHOUT_PLATES = {"timeline", "cycles", "grf"}  # GRF from kinematics; no dynamics
+PLOTS = {"timeline", "cycles", "cycles_3d", "grf", "residual", "muscles"}
+PLOTS_WITHOUT_PLATES = {"timeline", "cycles", "cycles_3d", "grf"}  # GRF from kinematics
 
 
 class _Elements(HTMLParser):

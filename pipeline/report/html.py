@@ -171,6 +171,10 @@ def report_context(
         figures["cycles"] = plots.cycle_figure(
             data.normalised, stance, dyn is not None, corridors.get("speed_class")
         )
+    if any(t.shape[0] for side in data.normalised_3d.values() for t in side.values()):
+        figures["cycles_3d"] = plots.cycle_3d_figure(
+            data.normalised_3d, _stance_percent(data), corridors.get("speed_class")
+        )
     grf = summary_grf(results)
     if grf:
         figures["grf"] = plots.grf_figure(trial.time_s, grf)

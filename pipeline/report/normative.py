@@ -46,6 +46,11 @@ CORRIDOR_VARIABLES: dict[str, tuple[str, str, float]] = {
     "hip_power_W_kg": ("Joint Power", "Hip", 1.0),
     "knee_power_W_kg": ("Joint Power", "Knee", 1.0),
     "ankle_power_W_kg": ("Joint Power", "Ankle", 1.0),
+    # the 3-D model's sagittal angles (cycles_3d.csv; Plug-in Gait's, DESIGN §7)
+    "pelvis_angle_x_deg": ("Joint Rotations", "Pelvic Ant/Posterior Tilt", 1.0),
+    "hip_angle_x_deg": ("Joint Rotations", "Hip Flex/Extension", 1.0),
+    "knee_angle_x_deg": ("Joint Rotations", "Knee Flex/Extension", 1.0),
+    "ankle_angle_x_deg": ("Joint Rotations", "Ankle Dorsi/Plantarflexion", 1.0),
 }
 
 

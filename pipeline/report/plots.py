@@ -72,6 +72,36 @@ CYCLE_SCALES = {
     "ankle_power_W_kg": (-2.0, 6.0, 2.0),
 }
 
+#: The 3-D model's cycle figure (DESIGN §7): a row per joint, a column per plane (sagittal,
+#: frontal, transverse: Plug-in Gait's x, y, z components); the ankle's transverse panel is the
+#: foot progression, as clinical reports draw it.
+PLANES = ("sagittal", "frontal", "transverse")
+CYCLE_ROWS_3D = {
+    joint: (
+        dict(zip(PLANES, [f"{joint}_angle_{a}_deg" for a in "xy"] + [transverse], strict=True)),
+        f"{joint} (deg)",
+    )
+    for joint, transverse in (
+        ("pelvis", "pelvis_angle_z_deg"),
+        ("hip", "hip_angle_z_deg"),
+        ("knee", "knee_angle_z_deg"),
+        ("ankle", "foot_progression_deg"),
+    )
+}
+#: The cycle figures' grids: rows (variable per column, axis label) and columns.
+CYCLE_LAYOUTS = {"planar": (CYCLE_ROWS, JOINTS), "3d": (CYCLE_ROWS_3D, PLANES)}
+#: Its panels' y ranges and tick steps: the sagittal ones as the planar figure's, the others
+#: ranges that hold normal gait (±20° obliquity and ab/adduction, ±30° rotations).
+CYCLE_SCALES |= {
+    "pelvis_angle_x_deg": (-10.0, 30.0, 10.0),
+    "hip_angle_x_deg": CYCLE_SCALES["hip_flexion_deg"],
+    "knee_angle_x_deg": CYCLE_SCALES["knee_flexion_deg"],
+    "ankle_angle_x_deg": CYCLE_SCALES["ankle_dorsiflexion_deg"],
+    **{f"{j}_angle_y_deg": (-20.0, 20.0, 10.0) for j in ("pelvis", "hip", "knee", "ankle")},
+    **{f"{j}_angle_z_deg": (-30.0, 30.0, 10.0) for j in ("pelvis", "hip", "knee")},
+    "foot_progression_deg": (-30.0, 30.0, 10.0),
+}
+
 #: SVG with its text left as text (the browser sets it: no glyphs rendered or stored) and
 #: fixed element ids and no date, so that the same figure gives the same bytes.
 SVG_STYLE = {"svg.fonttype": "none", "svg.hashsalt": "gait-report"}
@@ -212,7 +242,8 @@ class _LayeredFigure:
 
 
 class _CycleFigure(_LayeredFigure):
-    """Angles (and moments and powers) of hip, knee, ankle over the cycle, both sides.
+    """Angles (and moments and powers) of hip, knee, ankle over the cycle, both sides; with the
+    ``layout`` ``"3d"`` the 3-D model's joints by plane (:data:`CYCLE_LAYOUTS`).
 
     Layered (:class:`_LayeredFigure`; the axes are about 85 % of its drawing): each axis shows
     its clinical range (:data:`CYCLE_SCALES`), widened only for curves beyond it
@@ -220,9 +251,15 @@ class _CycleFigure(_LayeredFigure):
     background.
     """
 
-    def __init__(self, rows: Sequence[str], speed_class: str | None = None) -> None:
+    def __init__(
+        self,
+        rows: Sequence[str],
+        speed_class: str | None = None,
+        layout: str = "planar",
+    ) -> None:
         self.rows = rows
         self.speed_class = speed_class
+        self.table, self.columns = CYCLE_LAYOUTS[layout]
         self.height = 2.6 * len(rows) + 0.5
         super().__init__()
         self.lines: dict[tuple[int, int, str], Any] = {}
@@ -230,8 +267,8 @@ class _CycleFigure(_LayeredFigure):
         self.bands: dict[tuple[int, int, str], Any] = {}
         self.normative: dict[tuple[int, int], list[float]] = {}
         for r, row in enumerate(rows):
-            variables, label = CYCLE_ROWS[row]
-            for c, joint in enumerate(JOINTS):
+            variables, label = self.table[row]
+            for c, joint in enumerate(self.columns):
                 self.normative[r, c] = self._background_axes(
                     self.back_axes[r, c], r, joint, variables[joint], label
                 )
@@ -249,7 +286,7 @@ class _CycleFigure(_LayeredFigure):
     def _layer(self) -> tuple[Figure, np.ndarray]:
         fig = Figure(figsize=(11.0, self.height), dpi=80)
         FigureCanvasAgg(fig)
-        axes = fig.subplots(len(self.rows), 3, squeeze=False)
+        axes = fig.subplots(len(self.rows), len(self.columns), squeeze=False)
         fig.subplots_adjust(
             left=0.07,
             right=0.99,
@@ -279,7 +316,7 @@ class _CycleFigure(_LayeredFigure):
         _style(
             ax,
             f"{joint} {row}",
-            label if joint == JOINTS[0] else None,
+            label if joint == self.columns[0] else None,
             "% gait cycle" if last else None,
         )
         ax.tick_params(labelbottom=last)  # one % cycle axis under each column
@@ -293,8 +330,8 @@ class _CycleFigure(_LayeredFigure):
     ) -> str:
         limits = []
         for r, row in enumerate(self.rows):
-            variables, _ = CYCLE_ROWS[row]
-            for c, joint in enumerate(JOINTS):
+            variables, _ = self.table[row]
+            for c, joint in enumerate(self.columns):
                 ax = self.axes[r, c]
                 shown = [np.asarray(self.normative[r, c])]
                 for side, colour in SIDE_COLOURS.items():
@@ -585,6 +622,19 @@ def cycle_figure(
     foot off."""
     rows = ("angle", "moment", "power") if with_dynamics else ("angle",)
     return _cached(_CycleFigure, rows, speed_class).draw(normalised, stance_percent)
+
+
+def cycle_3d_figure(
+    normalised: Mapping[str, Mapping[str, np.ndarray]],
+    stance_percent: Mapping[str, float | None],
+    speed_class: str | None = None,
+) -> str:
+    """The 3-D model's angles over the gait cycle (DESIGN §7): pelvis, hip, knee and ankle in
+    the three planes (:data:`CYCLE_ROWS_3D`), mean ± SD per side, over the normative corridors
+    of the variables the normative data holds, as :func:`cycle_figure`."""
+    rows = tuple(CYCLE_ROWS_3D)
+    figure = _cached(_CycleFigure, rows, speed_class, "3d")
+    return figure.draw(normalised, stance_percent)
 
 
 def timeline_figure(
