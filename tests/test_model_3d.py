@@ -13,6 +13,7 @@ from conftest import calibration_of, joints_settings, shared_path
 from test_joints import pig_trial, vicon_points
 
 from pipeline.errors import TrialError
+from pipeline.io.mot import read_mot
 from pipeline.model.segments import SEGMENTS_3D, SegmentFrame
 from pipeline.model.trial import Trial
 from pipeline.stages import joints
@@ -385,16 +386,46 @@ def test_kinematics_3d_and_cycles_3d_through_the_api() -> None:
     assert cycles.groupby(["side", "variable", "cycle"]).size().eq(101).all()
 
 
-def test_the_opensim_trial_runs_the_planar_model_without_the_3d_one() -> None:
-    """Degradation (DESIGN §6, issue 22 item 5): the OpenSim walk has thigh and shank clusters,
-    no Plug-in Gait leg markers: the 3-D model is skipped with the reason, as not applying (the
-    trial is not made partial by it), and the planar model runs as before."""
+def test_a_cluster_trial_without_static_runs_the_planar_model_only(tmp_path: Path) -> None:
+    """Degradation (DESIGN §6): the OpenSim walk alone (no static: no virtual markers) has thigh
+    and shank clusters and no Plug-in Gait leg marker: the 3-D model is skipped with the reason,
+    as not applying (it does not make the trial partial), and the planar model runs."""
+    import shutil
+
     import pipeline
 
-    path = shared_path("opensim_gait2354", "subject01_walk1.trc")
-    result = pipeline.process(path, static=path.with_name("subject01_static.trc"))
+    source = shared_path("opensim_gait2354", "subject01_walk1.trc")
+    for name in ("subject01_walk1.trc", "subject01_walk1_grf.mot"):
+        shutil.copy(source.with_name(name), tmp_path / name)
+    result = pipeline.process(tmp_path / "subject01_walk1.trc")
+    assert result.stages["calibration"]["status"] == "skipped"
     stage = result.stages["model_3d"]
     assert stage["status"] == "skipped" and stage["applies"] is False
     assert "Plug-in Gait" in stage["reason"] and "KNE" in stage["reason"]
     assert result.stages["planar"]["status"] == "ok"
     assert "kinematics" in result.tables and "kinematics_3d" not in result.tables
+
+
+def test_the_opensim_trial_gets_the_3d_model_from_virtual_markers() -> None:
+    """OpenSim reference (gait2354 IK of the same trial, stored in the data folder): with its
+    static, the knee and ankle markers calibrated into the thigh and shank clusters give the
+    3-D model; its sagittal hip, knee and ankle angles follow IK's with r ≥ 0.95 (the issue's
+    figure for agreement with OpenSim) on both sides."""
+    import pipeline
+
+    path = shared_path("opensim_gait2354", "subject01_walk1.trc")
+    result = pipeline.process(path, static=path.with_name("subject01_static.trc"))
+    stage = result.stages["model_3d"]
+    assert stage["status"] == "ok"
+    assert set(stage["virtual_markers"]) == {"RKNE", "LKNE", "RANK", "LANK"}
+    ik, _ = read_mot(path.with_name("subject01_walk1_ik_gait2354.mot"))
+    ours = result.tables["kinematics_3d"]
+    for side in "rl":
+        for coordinate, column, sign in (
+            (f"hip_flexion_{side}", f"{side}_hip_angle_x_deg", 1.0),
+            (f"knee_angle_{side}", f"{side}_knee_angle_x_deg", -1.0),  # OpenSim: flexion −
+            (f"ankle_angle_{side}", f"{side}_ankle_angle_x_deg", 1.0),
+        ):
+            reference = sign * np.interp(ours["time_s"], ik["time"], ik[coordinate])
+            r = np.corrcoef(reference, ours[column])[0, 1]
+            assert r >= 0.95, (coordinate, r)

@@ -217,7 +217,7 @@ def _model_3d_stage(results: StageResults, settings: Settings) -> None:
         )
     except TrialError as err:
         entry: dict[str, Any] = {"status": "skipped", "reason": err.cause}
-        if not model_3d_applies(trial):
+        if not model_3d_applies(trial, results.calibration):
             entry["applies"] = False
             entry["reason"] = f"no Plug-in Gait leg markers ({err.cause})"
         results.stages["model_3d"] = entry

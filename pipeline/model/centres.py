@@ -154,7 +154,7 @@ class Calibration:
 
     trial_id: str
     subject: dict[str, Sourced]
-    points: dict[str, CalibratedPoint]
+    points: dict[str, CalibratedPoint]  # "r_kjc", "head_top", …; virtual markers as "RKNE"
     static_centres: JointCentres
     static_sagittal: dict[str, np.ndarray]
     static_q: np.ndarray

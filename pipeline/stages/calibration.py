@@ -13,6 +13,8 @@ able to see (issue 4, Build item 1):
   OpenSim trial has none) each point is rebuilt frame by frame by the least-squares rigid fit of
   its cluster (Söderkvist & Wedin 1993, :func:`pipeline.model.geometry.rigid_fit`): the calibrated
   anatomical systems technique (Cappozzo et al. 1995);
+* virtual markers for the 3-D model: the knee and ankle markers fixed to the thigh and shank
+  clusters (:data:`VIRTUAL_MARKERS`), rebuilt in motion trials that lack them;
 * the standing posture's planar kinematics: link lengths and point coordinates for the
   rigid-chain fit, and the standing ankle angle (``[planar] zero_ankle_at_static``).
 
@@ -62,6 +64,10 @@ JOINT_CLUSTERS = {
     "kjc": ("knee_cluster", ("thigh", "shank")),
     "ajc": ("ankle_cluster", ("foot", "shank")),
 }
+#: The 3-D model's frame markers (pipeline.stages.segments_3d) calibrated on the static as
+#: virtual markers into the cluster of the segment they define, for motion trials that have the
+#: cluster but not the marker (the OpenSim trial's thigh and shank clusters).
+VIRTUAL_MARKERS = {"KNE": "thigh", "ANK": "shank"}
 HEAD_CLUSTER = joints.HEAD_MARKERS
 TRUNK_CLUSTER = ("C7", "T10", "CLAV", "STRN", "LSHO", "RSHO", "LACR", "RACR")
 
@@ -159,6 +165,15 @@ def calibrate(static: Trial, settings: JointsSettings, gravity_m_s2: float) -> C
                 if calibrated is not None:
                     points[f"{side}_{key}"] = calibrated
                     break
+        for suffix, segment in VIRTUAL_MARKERS.items():
+            marker = joints.marker_or_none(markers, side.upper() + suffix)
+            if marker is None:
+                continue
+            names = tuple(n.format(S=side.upper()) for n in CLUSTERS[segment])
+            names = tuple(n for n in names if n != side.upper() + suffix)
+            calibrated = _calibrate_point(markers, names, marker, f"{side.upper()}{suffix} marker")
+            if calibrated is not None:
+                points[side.upper() + suffix] = calibrated
 
     vertical = static.axes.vertical
     head_top = joints.marker_or_none(markers, "HEADTOP")

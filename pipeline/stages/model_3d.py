@@ -3,6 +3,9 @@ planar one (DESIGN §1, §7; METHODS §17), from the same joint centres.
 
 It builds the segment frames (:mod:`pipeline.stages.segments_3d`) with the foot's static offsets
 and the tibial torsion as subject values, and the joint angles (:mod:`pipeline.stages.angles_3d`).
+A trial with clusters instead of Plug-in Gait's knee and ankle markers gets them as virtual
+markers calibrated into the clusters on the static (:func:`frame_markers`; the calibrated
+anatomical systems technique, Cappozzo et al. 1995).
 
 Which foot offsets (``StaticPlantFlex``, ``StaticRotOff``). They are a calibration: Plug-in Gait
 computes them on the static and Vicon's outputs of the motion trials use that static's values.
@@ -26,7 +29,7 @@ from ..model.centres import Calibration, JointCentres, marker_or_none
 from ..model.segments import SegmentFrame
 from ..model.trial import SIDES, Trial
 from .angles_3d import clinical_angles
-from .segments_3d import heel_line, segment_frames, static_foot
+from .segments_3d import FRAME_MARKERS, heel_line, segment_frames, static_foot
 
 #: The foot offsets as subject keys (``{side}_`` prefixed), in the order of a (plantarflexion,
 #: rotation) pair.
@@ -47,6 +50,7 @@ class Model3D:
     angles_deg: dict[str, np.ndarray]
     foot_offsets: dict[str, dict[str, Any]] = field(default_factory=dict)
     tibial_torsion: dict[str, dict[str, Any]] = field(default_factory=dict)
+    virtual_markers: dict[str, str] = field(default_factory=dict)  # name → source
 
     def columns(self) -> dict[str, np.ndarray]:
         """``kinematics_3d.csv`` columns (DESIGN §4)."""
@@ -54,7 +58,10 @@ class Model3D:
 
     def summary(self) -> dict[str, Any]:
         """The ``summary.json`` record of the stage."""
-        return {"foot_offsets": self.foot_offsets, "tibial_torsion": self.tibial_torsion}
+        out = {"foot_offsets": self.foot_offsets, "tibial_torsion": self.tibial_torsion}
+        if self.virtual_markers:
+            out["virtual_markers"] = self.virtual_markers
+        return out
 
 
 def _stored(subject: Mapping[str, Any], key: str) -> tuple[float, str] | None:
@@ -89,10 +96,30 @@ def foot_offsets(
     return {"used": used, "source": source, "found": found}
 
 
-def model_3d_applies(trial: Trial) -> bool:
-    """Whether the trial carries any Plug-in Gait leg marker (else the model does not apply)."""
+def frame_markers(
+    trial: Trial, calibration: Calibration | None
+) -> tuple[dict[str, np.ndarray], dict[str, str]]:
+    """The trial's markers with the static-calibrated virtual markers
+    (:data:`pipeline.stages.calibration.VIRTUAL_MARKERS`) in place of the frame markers it lacks
+    (a cluster marker set), and the source of each virtual one."""
+    markers, sources = dict(trial.markers), {}
+    points = {} if calibration is None else calibration.points
+    for name in (side.upper() + m for side in SIDES for m in FRAME_MARKERS.values()):
+        if marker_or_none(markers, name) is None and name in points:
+            try:
+                markers[name] = calibration.reconstruct(name, trial.markers)
+            except TrialError:
+                continue
+            sources[name] = f"virtual marker: {points[name].source}"
+    return markers, sources
+
+
+def model_3d_applies(trial: Trial, calibration: Calibration | None = None) -> bool:
+    """Whether the trial carries any Plug-in Gait leg marker, or the static calibrated virtual
+    ones (else the model does not apply)."""
+    markers, _ = frame_markers(trial, calibration)
     return any(
-        marker_or_none(trial.markers, side.upper() + suffix) is not None
+        marker_or_none(markers, side.upper() + suffix) is not None
         for side in SIDES
         for suffix in PIG_LEG_MARKERS
     )
@@ -118,8 +145,9 @@ def model_3d(
         stored = _stored(trial.subject, f"{side}_tibial_torsion_rad")
         value, source = stored if stored else (0.0, "none given: 0")
         torsion[side] = {"rad": value, "source": source}
+    markers, virtual = frame_markers(trial, calibration)
     frames, ankle_tibiae = segment_frames(
-        trial.markers,
+        markers,
         centres,
         {side: offsets[side]["used"] for side in SIDES},
         {side: torsion[side]["rad"] for side in SIDES},
@@ -138,4 +166,4 @@ def model_3d(
             tibia = ankle_tibiae[f"{side}_tibia"]
             frames[f"{side}_foot"] = static_foot(centres.point(f"{side}_toe"), line, tibia.axes)
     angles = clinical_angles(frames, ankle_tibiae, trial.axes)
-    return Model3D(centres.time_s, frames, angles, offsets, torsion)
+    return Model3D(centres.time_s, frames, angles, offsets, torsion, virtual)
