@@ -44,6 +44,7 @@ STAGES = [
     ("ingest", "pipeline.stages.ingest", "load_trial"),
     ("calibration", "pipeline.stages.calibration", "calibrate"),
     ("joints", "pipeline.stages.joints", "joint_centres"),
+    ("model_3d", "pipeline.stages.model_3d", "model_3d"),
     ("planar", "pipeline.stages.planar", "planar_kinematics"),
     ("signals", "pipeline.stages.signal_stage", "trial_signals"),
     ("dynamics", "pipeline.stages.dynamics", "trial_dynamics"),
@@ -348,7 +349,8 @@ def _process_s(command: list[str], repeats: int) -> tuple[float, float]:
 #: the trial's worker from itself, see pipeline.batch.batch).
 CSV_RUN_IMPORTS = (
     "pipeline.batch.batch, pipeline.stages.ingest, pipeline.stages.calibration, "
-    "pipeline.stages.joints, pipeline.stages.planar, pipeline.stages.signal_stage, "
+    "pipeline.stages.joints, pipeline.stages.model_3d, pipeline.stages.planar, "
+    "pipeline.stages.signal_stage, "
     "pipeline.stages.dynamics, pipeline.stages.muscles, pipeline.report.write, "
     "pipeline.report.summary, pipeline.report.tables, ezc3d"
 )
