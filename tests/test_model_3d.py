@@ -338,13 +338,32 @@ def test_ankle_angles_match_vicon_on_sample09() -> None:
 # degradation
 
 
-def test_without_a_toe_marker_the_model_is_skipped_with_the_reason() -> None:
-    """Degradation (DESIGN §6): a PiG trial without RTOE has no right foot frame; the stage
-    raises naming the marker (run.py lists it as skipped), the joint centres are unaffected."""
+def test_a_missing_toe_marker_costs_only_that_foot() -> None:
+    """Degradation (DESIGN §6: a missing marker costs only what needs it): a PiG trial without
+    RTOE has a NaN right foot, and so NaN right ankle and foot progression angles, with the
+    marker named in the stage's record; every other segment and angle is unchanged."""
     trial = pig_trial(shared_path("btkdata", "PiG", "PiG_Motion-FlatFoot-Hole.c3d"), 0.016)
-    del trial.markers["RTOE"]
     centres = joints.joint_centres(trial, joints_settings(CONFIG))
-    with pytest.raises(TrialError, match="RTOE"):
+    full = model_3d(trial, centres, None)
+    del trial.markers["RTOE"]
+    model = model_3d(trial, centres, None)
+    assert model.summary()["missing_markers"] == {"RTOE": "no RTOE marker"}
+    assert np.isnan(model.segments["r_foot"].axes).all()
+    for column, values in model.angles_deg.items():
+        if column.startswith(("r_ankle", "r_foot")):
+            assert np.isnan(values).all(), column
+        else:
+            np.testing.assert_array_equal(values, full.angles_deg[column], err_msg=column)
+
+
+def test_without_any_leg_marker_the_model_is_skipped_with_the_reason() -> None:
+    """Degradation: with none of the frame markers (KNE, ANK, TOE) the stage raises, naming
+    them (run.py lists it as skipped)."""
+    trial = pig_trial(shared_path("btkdata", "PiG", "PiG_Motion-FlatFoot-Hole.c3d"), 0.016)
+    centres = joints.joint_centres(trial, joints_settings(CONFIG))
+    for name in ("RKNE", "LKNE", "RANK", "LANK", "RTOE", "LTOE"):
+        del trial.markers[name]
+    with pytest.raises(TrialError, match=r"no RKNE marker.*no LTOE marker"):
         model_3d(trial, centres, None)
 
 

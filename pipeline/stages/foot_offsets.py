@@ -42,11 +42,14 @@ def static_foot_offsets(
     """Per side, (``StaticPlantFlex``, ``StaticRotOff``) in radians from a static trial.
 
     ``foot_flat``: the heel is taken at the toe's height along ``vertical`` (the standing foot
-    is level). Raises TrialError naming the missing marker.
+    is level). Raises TrialError naming a missing marker.
     """
     out = {}
     for side in SIDES:
-        tibia = tibia_segment(markers, centres, side, trial)
+        missing: dict[str, str] = {}
+        tibia = tibia_segment(markers, centres, side, missing)
+        if missing:
+            raise TrialError(trial, f"{'; '.join(missing.values())} in the static")
         toe, heel = centres.point(f"{side}_toe"), centres.point(f"{side}_heel")
         if not (np.isfinite(toe).any() and np.isfinite(heel).any()):
             raise TrialError(trial, f"no {side.upper()}TOE and {side.upper()}HEE in the static")

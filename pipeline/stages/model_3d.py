@@ -51,6 +51,7 @@ class Model3D:
     foot_offsets: dict[str, dict[str, Any]] = field(default_factory=dict)
     tibial_torsion: dict[str, dict[str, Any]] = field(default_factory=dict)
     virtual_markers: dict[str, str] = field(default_factory=dict)  # name → source
+    missing_markers: dict[str, str] = field(default_factory=dict)  # name → reason (NaN segments)
 
     def columns(self) -> dict[str, np.ndarray]:
         """``kinematics_3d.csv`` columns (DESIGN §4)."""
@@ -61,6 +62,8 @@ class Model3D:
         out = {"foot_offsets": self.foot_offsets, "tibial_torsion": self.tibial_torsion}
         if self.virtual_markers:
             out["virtual_markers"] = self.virtual_markers
+        if self.missing_markers:
+            out["missing_markers"] = self.missing_markers
         return out
 
 
@@ -136,8 +139,9 @@ def model_3d(
     ``trial.subject`` is the trial's merged with the static's (as the joints stage had it);
     ``calibration`` the session's static calibration, for the foot offsets. A static trial's feet
     are its anatomical feet (:func:`pipeline.stages.segments_3d.static_foot`), as Vicon outputs
-    them there, with ``foot_flat`` (``[joints] foot_flat``) as in its calibration. Raises TrialError
-    (the stage is skipped with its reason) when a marker a frame needs is missing.
+    them there, with ``foot_flat`` (``[joints] foot_flat``) as in its calibration. A missing frame
+    marker costs only the segments it defines (NaN, listed in ``missing_markers``); raises
+    TrialError (the stage is skipped with its reason) when no leg segment can be built.
     """
     offsets = {side: foot_offsets(side, trial.subject, calibration) for side in SIDES}
     torsion = {}
@@ -146,7 +150,7 @@ def model_3d(
         value, source = stored if stored else (0.0, "none given: 0")
         torsion[side] = {"rad": value, "source": source}
     markers, virtual = frame_markers(trial, calibration)
-    frames, ankle_tibiae = segment_frames(
+    frames, ankle_tibiae, missing = segment_frames(
         markers,
         centres,
         {side: offsets[side]["used"] for side in SIDES},
@@ -155,6 +159,9 @@ def model_3d(
     )
     if not np.isfinite(frames["pelvis"].axes).any():
         raise TrialError(trial.trial_id, "the pelvis frame is never defined")
+    if not any(np.isfinite(f.origin).any() for name, f in frames.items() if name != "pelvis"):
+        why = "; ".join(missing.values()) or "no leg segment is ever defined"
+        raise TrialError(trial.trial_id, f"no leg segment of the 3-D model: {why}")
     if trial.is_static:  # the standing foot is the anatomical one (its offsets' definition)
         for side in SIDES:
             line = heel_line(
@@ -166,4 +173,4 @@ def model_3d(
             tibia = ankle_tibiae[f"{side}_tibia"]
             frames[f"{side}_foot"] = static_foot(centres.point(f"{side}_toe"), line, tibia.axes)
     angles = clinical_angles(frames, ankle_tibiae, trial.axes)
-    return Model3D(centres.time_s, frames, angles, offsets, torsion, virtual)
+    return Model3D(centres.time_s, frames, angles, offsets, torsion, virtual, missing)

@@ -29,7 +29,6 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from ..errors import TrialError
 from ..model.centres import JointCentres, marker_or_none
 from ..model.geometry import unit
 from ..model.segments import SegmentFrame
@@ -60,10 +59,15 @@ def rotate_about(axes: np.ndarray, k: int, angle: np.ndarray | float) -> np.ndar
     return out
 
 
-def _marker(markers: Mapping[str, np.ndarray], name: str, segment: str, trial: str) -> np.ndarray:
+def _marker(
+    markers: Mapping[str, np.ndarray], name: str, n_frames: int, missing: dict[str, str]
+) -> np.ndarray:
+    """A frame marker's trajectory; NaN, with the reason in ``missing``, when it is absent (the
+    segments it defines are then NaN: a missing marker costs only them, DESIGN §6)."""
     xyz = marker_or_none(markers, name)
     if xyz is None:
-        raise TrialError(trial, f"no {name} marker: the 3-D model's {segment} frame needs it")
+        missing[name] = f"no {name} marker"
+        return np.full((n_frames, 3), np.nan)
     return xyz
 
 
@@ -81,20 +85,28 @@ def _left_of(side: str, marker_offset: np.ndarray) -> np.ndarray:
 
 
 def femur_segment(
-    markers: Mapping[str, np.ndarray], centres: JointCentres, side: str, trial: str = "trial"
+    markers: Mapping[str, np.ndarray],
+    centres: JointCentres,
+    side: str,
+    missing: dict[str, str] | None = None,
 ) -> SegmentFrame:
     """The femur frame: origin KJC, z KJC → HJC, y along the KNE offset (to the left)."""
     kjc, hjc = centres.point(f"{side}_kjc"), centres.point(f"{side}_hjc")
-    knee = _marker(markers, side.upper() + FRAME_MARKERS["femur"], "femur", trial)
+    name = side.upper() + FRAME_MARKERS["femur"]
+    knee = _marker(markers, name, len(kjc), {} if missing is None else missing)
     return frame_from_yz(kjc, _left_of(side, knee - kjc), hjc - kjc)
 
 
 def tibia_segment(
-    markers: Mapping[str, np.ndarray], centres: JointCentres, side: str, trial: str = "trial"
+    markers: Mapping[str, np.ndarray],
+    centres: JointCentres,
+    side: str,
+    missing: dict[str, str] | None = None,
 ) -> SegmentFrame:
     """The (distal, ankle's) tibia frame: origin AJC, z AJC → KJC, y along the ANK offset."""
     ajc, kjc = centres.point(f"{side}_ajc"), centres.point(f"{side}_kjc")
-    ankle = _marker(markers, side.upper() + FRAME_MARKERS["tibia"], "tibia", trial)
+    name = side.upper() + FRAME_MARKERS["tibia"]
+    ankle = _marker(markers, name, len(ajc), {} if missing is None else missing)
     return frame_from_yz(ajc, _left_of(side, ankle - ajc), kjc - ajc)
 
 
@@ -146,28 +158,42 @@ def corrected_foot(
     return SegmentFrame(origin=foot.origin, axes=rotate_about(axes, 0, rotation))
 
 
+def _defined(frame: SegmentFrame) -> SegmentFrame:
+    """The frame NaN (origin and axes) wherever any of its axes is undefined."""
+    bad = ~np.isfinite(frame.axes).all(axis=(1, 2)) | ~np.isfinite(frame.origin).all(axis=1)
+    if not bad.any():
+        return frame
+    origin, axes = frame.origin.copy(), frame.axes.copy()
+    origin[bad], axes[bad] = np.nan, np.nan
+    return SegmentFrame(origin=origin, axes=axes)
+
+
 def segment_frames(
     markers: Mapping[str, np.ndarray],
     centres: JointCentres,
     foot_offsets_rad: Mapping[str, tuple[float, float]],
     tibial_torsion_rad: Mapping[str, float],
     trial: str = "trial",
-) -> tuple[dict[str, SegmentFrame], dict[str, SegmentFrame]]:
+) -> tuple[dict[str, SegmentFrame], dict[str, SegmentFrame], dict[str, str]]:
     """The model's segments (:data:`pipeline.model.segments.SEGMENTS_3D`; the tibia is the
-    knee's, Vicon's ``RTI*`` bone) and the ankles' tibia frames (``r_tibia``, ``l_tibia``: the
-    malleoli's, torsion included) for the ankle angles and the foot.
+    knee's, Vicon's ``RTI*`` bone), the ankles' tibia frames (``r_tibia``, ``l_tibia``: the
+    malleoli's, torsion included) for the ankle angles and the foot, and the frame markers
+    missing (name → reason; the segments they define are NaN, and the foot with its tibia).
 
     ``foot_offsets_rad[side]`` is (plantarflexion, rotation) offset; ``tibial_torsion_rad[side]``
-    the torsion. Raises TrialError naming the missing marker.
+    the torsion. Raises TrialError without the pelvis markers.
     """
+    missing: dict[str, str] = {}
     frames = {"pelvis": pelvis_segment(markers, centres, trial)}
     ankle_tibiae = {}
+    n = len(centres.time_s)
     for side in SIDES:
-        frames[f"{side}_femur"] = femur_segment(markers, centres, side, trial)
-        tibia = tibia_segment(markers, centres, side, trial)
+        frames[f"{side}_femur"] = femur_segment(markers, centres, side, missing)
+        tibia = tibia_segment(markers, centres, side, missing)
         frames[f"{side}_tibia"] = proximal_tibia(tibia, side, tibial_torsion_rad[side])
         ankle_tibiae[f"{side}_tibia"] = tibia
-        toe = _marker(markers, side.upper() + FRAME_MARKERS["foot"], "foot", trial)
+        toe = _marker(markers, side.upper() + FRAME_MARKERS["foot"], n, missing)
         foot = uncorrected_foot(toe, centres.point(f"{side}_ajc"), tibia.axes)
         frames[f"{side}_foot"] = corrected_foot(foot, side, *foot_offsets_rad[side])
-    return frames, ankle_tibiae
+    frames = {name: _defined(frame) for name, frame in frames.items()}
+    return frames, {name: _defined(frame) for name, frame in ankle_tibiae.items()}, missing
