@@ -167,9 +167,10 @@ def test_segment_frames_match_vicon_bones(name: str) -> None:
 
 @pytest.mark.xfail(
     strict=True,
-    reason="measured 12-25 mm from LFOO/RFOO on PiG_Motion-FlatFoot-Full: our origin is the TOE "
-    "marker (pyCGM, the Reference Guide); Vicon's bone keeps the AJC at a fixed point of the "
-    "foot frame (AJC at (11.8, 11.8, 128.5) mm in it), a construction not reproduced",
+    reason="measured 12-25 mm from RFOO/LFOO on PiG_Motion-FlatFoot-Full (up to 45 mm on the other "
+    "btkdata files): our origin is the TOE marker (pyCGM, the Reference Guide); Vicon's foot bone "
+    "keeps the AJC at L·(0.0917, ±0.0917, 1) in its foot frame in every file, a construction not "
+    "found",
 )
 def test_foot_origin_is_vicons() -> None:
     """Vicon reference (LFOO/RFOO): the foot's origin within 1 mm."""
@@ -208,15 +209,14 @@ def test_static_foot_offsets_match_the_values_vicon_used(static: str, motion: st
 
 
 def test_a_one_frame_static_gives_the_offsets() -> None:
-    """Vicon reference (PROCESSING of PiG_Calibration3_FF): one frame of the static gives its
-    offsets within 0.5°."""
+    """Vicon reference (PROCESSING of PiG_Calibration3_FF): the static calibration of one
+    frame of the static gives its offsets within 0.5°."""
     trial = pig_trial(shared_path("btkdata", "PiG", "PiG_Calibration3_FF.c3d"), 0.014)
     one = {name: xyz[40:41] for name, xyz in trial.markers.items()}
-    centres = joints.joint_centres(
-        Trial(**{**trial.__dict__, "markers": one, "time_s": trial.time_s[40:41], "filled": {}}),
-        joints_settings(CONFIG),
+    static = Trial(
+        **{**trial.__dict__, "markers": one, "time_s": trial.time_s[40:41], "filled": {}}
     )
-    computed = static_foot_offsets(one, centres, trial.axes.vertical, True)
+    computed = calibration_of(static, CONFIG).foot_offsets_rad
     for side in "rl":
         expected = [
             trial.subject[f"{side}_static_{k}_rad"].value
