@@ -448,3 +448,15 @@ def test_the_opensim_trial_gets_the_3d_model_from_virtual_markers() -> None:
             reference = sign * np.interp(ours["time_s"], ik["time"], ik[coordinate])
             r = np.corrcoef(reference, ours[column])[0, 1]
             assert r >= 0.95, (coordinate, r)
+
+
+def test_foot_offsets_read_in_the_unit_each_vicon_program_writes() -> None:
+    """Vicon reference (the files' own values, which the angle tests above reproduce Vicon's
+    outputs with): Nexus's PROCESSING holds the offsets in radians (PiG_Motion-FlatFoot-Full:
+    RStaticPlantFlex 0.16275), Workstation's .mp in degrees (sample 09: −3.75463)."""
+    nexus = pig_trial(shared_path("btkdata", "PiG", "PiG_Motion-FlatFoot-Full.c3d"), 0.016)
+    assert nexus.subject["r_static_plantar_flexion_rad"].value == pytest.approx(0.16275, abs=1e-5)
+    workstation, _, _ = sample09()
+    value = workstation.subject["r_static_plantar_flexion_rad"]
+    assert value.source == "mp:42798.mp"
+    assert value.value == pytest.approx(np.radians(-3.75463), abs=1e-7)
