@@ -506,7 +506,7 @@ def test_opensim_walk_sagittal_moments_follow_opensim_inverse_dynamics(tmp_path)
     folder = shared_path("opensim_gait2354")
     trial = load_trial(folder / "subject01_walk1.trc", Settings.from_config(load_config()))
     trial.subject["mass_kg"] = Sourced(72.6, "OpenSim scale setup")
-    exported = write_opensim(tmp_path, types.SimpleNamespace(trial=trial, centres=None))
+    exported = write_opensim(tmp_path, types.SimpleNamespace(trial=trial, centres=None), tables={})
     assert "external_loads.xml" in exported
     ik_path = folder / "subject01_walk1_ik_gait2354.mot"
     model = osim.Model(str(folder / "subject01_simbody.osim"))  # kept alive while the tool runs

@@ -154,7 +154,7 @@ class Calibration:
 
     trial_id: str
     subject: dict[str, Sourced]
-    points: dict[str, CalibratedPoint]
+    points: dict[str, CalibratedPoint]  # "r_kjc", "head_top", …; virtual markers as "RKNE"
     static_centres: JointCentres
     static_sagittal: dict[str, np.ndarray]
     static_q: np.ndarray
@@ -169,6 +169,9 @@ class Calibration:
     #: what the static calibrated, as its report shows it
     #: (:func:`pipeline.stages.calibration.static_values`)
     values: dict[str, object] = field(default_factory=dict)
+    #: the 3-D model's foot offsets computed on the static, side → (StaticPlantFlex,
+    #: StaticRotOff) in rad (pipeline.stages.foot_offsets); empty with the reason in notes
+    foot_offsets_rad: dict[str, tuple[float, float]] = field(default_factory=dict)
 
     def reconstruct(self, name: str, markers: Mapping[str, np.ndarray]) -> np.ndarray:
         """The calibrated point ``name`` in a trial, (T, 3) lab frame, by the cluster's rigid fit.

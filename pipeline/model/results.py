@@ -13,6 +13,7 @@ from .trial import Trial
 if TYPE_CHECKING:  # the stages are imported where they run (a batch worker imports them once)
     from ..stages.cycles import Cycle
     from ..stages.dynamics import TrialDynamics
+    from ..stages.model_3d import Model3D
     from ..stages.muscles import MuscleForces
     from ..stages.planar import Kinematics
     from ..stages.signal_stage import TrialSignals
@@ -25,6 +26,7 @@ STAGES = (
     "ingest",
     "calibration",
     "joints",
+    "model_3d",
     "planar",
     "signals",
     "dynamics",
@@ -47,6 +49,8 @@ class Analysis:
     ``spatiotemporal``,
     ``reference_point``, ``basis_dominance`` and ``dynamics`` (with its normative peaks) are the
     records ``summary.json`` holds; ``notes`` says what could not be computed and why.
+    ``normalised_3d`` is ``normalised``'s counterpart for the 3-D model (``cycles_3d.csv``:
+    ``pelvis_angle_x_deg`` … ``foot_progression_deg``), empty when it did not run.
     """
 
     derivatives: Derivatives | None = None
@@ -58,6 +62,7 @@ class Analysis:
     basis_dominance: list[dict[str, Any]] = field(default_factory=list)
     dynamics: dict[str, Any] | None = None
     notes: list[str] = field(default_factory=list)
+    normalised_3d: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
 
 
 @dataclass
@@ -77,6 +82,7 @@ class StageResults:
     stages: dict[str, dict[str, Any]]
     calibration: Calibration | None = None
     centres: JointCentres | None = None
+    model_3d: Model3D | None = None
     kinematics: Kinematics | None = None
     signals: TrialSignals | None = None
     dynamics: TrialDynamics | None = None

@@ -220,6 +220,10 @@ def report_context(
     static = static_context(results, summary)
     if static is not None:
         figures["standing"] = standing_posture(results)
+    if any(t.shape[0] for side in data.normalised_3d.values() for t in side.values()):
+        figures["cycles_3d"] = plots.cycle_3d_figure(
+            data.normalised_3d, _stance_percent(data), corridors.get("speed_class")
+        )
     grf = summary_grf(results)
     if grf:
         figures["grf"] = plots.grf_figure(trial.time_s, grf)
