@@ -72,7 +72,10 @@ class Installed:
         self.venv = root / "venv"
         _run([sys.executable, "-m", "venv", self.venv], root)
         self.python = self.venv / "bin" / "python"
-        _run([self.python, "-m", "pip", "install", "--no-deps", "-q", self.wheel], root)
+        # Without PYTHONPATH: a checkout on it (with a setuptools egg-info) reads to pip as the
+        # package already installed, and the wheel would silently not be installed.
+        clean = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+        _run([self.python, "-m", "pip", "install", "--no-deps", "-q", self.wheel], root, clean)
         site = _run(
             [self.python, "-c", "import sysconfig; print(sysconfig.get_path('purelib'))"], root
         )
