@@ -79,31 +79,82 @@ def flatfoot_c3d(flatfoot, tmp_path_factory):
     return _written(flatfoot, tmp_path_factory.mktemp("pig_c3d"))
 
 
-def test_sim_walk_holds_plug_in_gait_points_of_the_planar_model(sim_c3d):
-    """Simulated walk: RKneeAngles X is r_knee_flexion_deg (≤ 0.01°), RHipMoment X the hip
-    moment / mass in N·mm/kg (the mass the file's PROCESSING gives), RHipPower Z the power in
-    W/kg; the components the planar model does not compute are NaN (never 0) with the point
-    still valid (residual 0) where it has a value."""
-    document, tables = sim_c3d
-    kinematics, dynamics = tables["kinematics.csv"], tables["dynamics.csv"]
+def _check_written_model(document, tables, knee, hip, power) -> None:
+    """RKneeAngles X is ``knee`` of the model's table (≤ 0.01°), RHipMoment X ``hip`` / mass in
+    N·mm/kg (the mass the file's PROCESSING gives), LKneePower Z ``power`` / mass in W/kg, each
+    (table, column); the point still valid (residual 0) where it has a value."""
     mass = float(document["parameters"]["PROCESSING"]["Bodymass"]["value"][0])
-    knee = _point(document, "RKneeAngles")
-    np.testing.assert_allclose(knee[0], kinematics["r_knee_flexion_deg"], atol=0.01)
-    assert np.isnan(knee[1:]).all()
-    hip = _point(document, "RHipMoment")
     np.testing.assert_allclose(
-        hip[0], dynamics["r_hip_moment_Nm"] * 1000 / mass, atol=1e-3, equal_nan=True
+        _point(document, "RKneeAngles")[0], tables[knee[0]][knee[1]], atol=0.01
     )
-    assert np.isnan(hip[1:]).all()
-    power = _point(document, "LKneePower")
+    moment = tables[hip[0]][hip[1]]
     np.testing.assert_allclose(
-        power[2], dynamics["l_knee_power_W"] / mass, atol=1e-5, equal_nan=True
+        _point(document, "RHipMoment")[0], moment * 1000 / mass, atol=1e-3, equal_nan=True
     )
-    assert np.isnan(power[:2]).all()
+    np.testing.assert_allclose(
+        _point(document, "LKneePower")[2],
+        tables[power[0]][power[1]] / mass,
+        atol=1e-5,
+        equal_nan=True,
+    )
+    assert np.isnan(_point(document, "LKneePower")[:2]).all()
     residuals = document["data"]["meta_points"]["residuals"][
         0, _labels(document).index("RHipMoment")
     ]
-    np.testing.assert_array_equal(residuals >= 0, np.isfinite(dynamics["r_hip_moment_Nm"]))
+    np.testing.assert_array_equal(residuals >= 0, np.isfinite(moment))
+
+
+def test_sim_walk_holds_plug_in_gait_points_of_the_3d_model(sim_c3d):
+    """Simulated walk, where the 3-D model and its kinetics ran (issue 21 must-show, the model
+    that wrote it): RKneeAngles X is ``r_knee_angle_x_deg`` of kinematics_3d.csv and Y, Z its
+    other components (≤ 0.01°), RHipMoment X the 3-D hip moment / mass in N·mm/kg, LKneePower Z
+    the 3-D power in W/kg, its X and Y NaN (never 0)."""
+    document, tables = sim_c3d
+    assert "kinematics_3d.csv" in tables and "dynamics_3d.csv" in tables
+    _check_written_model(
+        document,
+        tables,
+        ("kinematics_3d.csv", "r_knee_angle_x_deg"),
+        ("dynamics_3d.csv", "r_hip_moment_x_Nm"),
+        ("dynamics_3d.csv", "l_knee_power_3d_W"),
+    )
+    knee = _point(document, "RKneeAngles")
+    for k, axis in enumerate("yz", start=1):
+        np.testing.assert_allclose(
+            knee[k], tables["kinematics_3d.csv"][f"r_knee_angle_{axis}_deg"], atol=0.01
+        )
+    hip = _point(document, "RHipMoment")
+    np.testing.assert_allclose(
+        hip[1],
+        tables["dynamics_3d.csv"]["r_hip_moment_y_Nm"]
+        * 1000
+        / float(document["parameters"]["PROCESSING"]["Bodymass"]["value"][0]),
+        atol=1e-3,
+        equal_nan=True,
+    )
+
+
+def test_sim_walk_without_the_3d_tables_holds_the_planar_model(sim, tmp_path):
+    """Simulated walk written without the 3-D model's tables (as a trial where it did not
+    run): RKneeAngles X is ``r_knee_flexion_deg`` (≤ 0.01°) with Y, Z NaN, RHipMoment X the
+    planar hip moment / mass in N·mm/kg with Y, Z NaN, LKneePower Z the planar power in W/kg."""
+    tables = {
+        name: columns
+        for name, columns in TrialOutputs(sim).tables().items()
+        if not name.endswith("_3d.csv")
+    }
+    path = tmp_path / "results.c3d"
+    assert write_results_c3d(path, sim, tables) is None
+    document = _ezc3d(path)
+    _check_written_model(
+        document,
+        tables,
+        ("kinematics.csv", "r_knee_flexion_deg"),
+        ("dynamics.csv", "r_hip_moment_Nm"),
+        ("dynamics.csv", "l_knee_power_W"),
+    )
+    assert np.isnan(_point(document, "RKneeAngles")[1:]).all()
+    assert np.isnan(_point(document, "RHipMoment")[1:]).all()
 
 
 def test_sim_walk_keeps_the_input_and_its_clock(sim, sim_c3d):
@@ -233,7 +284,8 @@ def _agree(vicon: np.ndarray, ours: np.ndarray) -> np.ndarray:
 def test_flatfoot_signs_and_frames_match_vicons_outputs(flatfoot_c3d):
     """Vicon's Plug-in Gait outputs: our sagittal angles, moments and powers correlate
     positively with Vicon's component for component (the signs and the axis chosen), the knee
-    within a few degrees (≤ 3° RMS: the planar knee against PiG's 3-D one), and our
+    within a few degrees (≤ 3° RMS: the model that wrote it, here the 3-D one, without the
+    file's foot-flat option), and our
     GroundReactionForce is Vicon's, in N/kg in the lab frame, within 0.1 N/kg (1 % of body
     weight) per component."""
     document, _ = flatfoot_c3d
@@ -422,3 +474,19 @@ def test_round_trip_through_results_c3d_gives_identical_csvs(tmp_path):
     assert sorted(p.name for p in again.glob("*.csv")) == tables
     for name in tables:
         assert (again / name).read_bytes() == (walk / name).read_bytes(), name
+
+
+def test_every_3d_row_names_a_column_of_the_3d_tables(flatfoot):
+    """Convention (DESIGN §4): each of the 3-D rows of results.c3d reads a column that the real
+    kinematics_3d.csv / dynamics_3d.csv of PiG FlatFoot-Full have, so that no 3-D point is
+    silently left to the planar model; the foot progression goes to Z, the component Vicon's
+    FootProgressAngles holds it in (tests/test_model_3d.py compares it there within 0.5°)."""
+    tables = TrialOutputs(flatfoot).tables()
+    lost = [
+        f"{c.label}[{c.axis}] ← {c.table}:{c.column}"
+        for c in c3d_results.THREE_D_POINTS
+        if c.column not in tables.get(c.table, {})
+    ]
+    assert not lost, lost
+    progression = [c for c in c3d_results.THREE_D_POINTS if "FootProgress" in c.label]
+    assert {c.axis for c in progression} == {2}

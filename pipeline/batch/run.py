@@ -175,6 +175,7 @@ def _stage_chain(
     results.signals = _signals_stage(results, settings)
     if trial.is_static:
         return results.skip_rest("static trial: processed as far as kinematics", applies=False)
+    kinetics_3d = _kinetics_3d(results, settings)
     try:
         dyn = trial_dynamics(
             trial,
@@ -186,11 +187,15 @@ def _stage_chain(
             not_level_walking=results.task.not_level_walking,
         )
     except TrialError as err:
-        stages["dynamics"] = {"status": "skipped", "reason": err.cause}
+        stages["dynamics"] = {"status": "skipped", "reason": err.cause, "kinetics_3d": kinetics_3d}
         return results.skip_rest(f"dynamics did not run ({err.cause})")
     results.dynamics = dyn
     if dyn.dynamics is None:
-        stages["dynamics"] = {"status": "skipped", "reason": dyn.skipped or "no loads"}
+        stages["dynamics"] = {
+            "status": "skipped",
+            "reason": dyn.skipped or "no loads",
+            "kinetics_3d": kinetics_3d,
+        }
         results.skip_rest(f"dynamics did not run ({stages['dynamics']['reason']})")
     else:
         stages["dynamics"] = {
@@ -199,6 +204,7 @@ def _stage_chain(
             "checks": dyn.dynamics.check_summary(),
             "rigid_link_cost_rms_Nm": dyn.rigid_link_cost_rms_Nm,
             "notes": dyn.notes,
+            "kinetics_3d": kinetics_3d,
         }
         _muscle_stage(results, settings)
     return results
@@ -223,6 +229,39 @@ def _model_3d_stage(results: StageResults, settings: Settings) -> None:
         results.stages["model_3d"] = entry
         return
     results.stages["model_3d"] = {"status": "ok", **results.model_3d.summary()}
+
+
+def _kinetics_3d(results: StageResults, settings: Settings) -> dict[str, Any]:
+    """The 3-D kinetics (METHODS §17), part of the ``dynamics`` stage: Newton–Euler on the 3-D
+    model's segments with the plate loads, contacts and stance rules the planar dynamics use,
+    low-passed as the signals stage chose for the dynamics (its landmarks' cutoff, Butterworth
+    of ``[signals] order``). Sets ``results.kinetics_3d`` and returns the record that
+    ``stages["dynamics"]["kinetics_3d"]`` keeps: ran, or skipped with the reason."""
+    from ..stages.newton_euler_3d import trial_kinetics_3d
+
+    if results.model_3d is None:
+        why = results.stages["model_3d"]["reason"]
+        return {"status": "skipped", "reason": f"the 3-D model did not run ({why})"}
+    position = None if results.signals is None else results.signals.position
+    if position is None:
+        reason = results.signals.no_motion if results.signals is not None else ""
+        return {"status": "skipped", "reason": reason or "no cutoff for the dynamics"}
+    order = int(settings.signals.order)
+    try:
+        results.kinetics_3d = trial_kinetics_3d(
+            results.trial,
+            results.centres,
+            results.model_3d.segments,
+            position.cutoff_hz,
+            order=order,
+            gravity_m_s2=settings.dynamics.gravity_m_s2,
+        )
+    except TrialError as err:
+        return {"status": "skipped", "reason": err.cause}
+    return {
+        "status": "ok",
+        "filter": {"method": "butterworth", "cutoff_hz": position.cutoff_hz, "order": order},
+    }
 
 
 def _signals_stage(results: StageResults, settings: Settings) -> TrialSignals:

@@ -15,6 +15,7 @@ if TYPE_CHECKING:  # the stages are imported where they run (a batch worker impo
     from ..stages.dynamics import TrialDynamics
     from ..stages.model_3d import Model3D
     from ..stages.muscles import MuscleForces
+    from ..stages.newton_euler_3d import Kinetics3D
     from ..stages.planar import Kinematics
     from ..stages.signal_stage import TrialSignals
     from ..stages.signals import Derivatives
@@ -74,7 +75,8 @@ class StageResults:
     that did not run with the reason (its own, or that of the stage it needed). A stage that
     does not apply to the trial (a static trial's dynamics) is skipped with ``"applies":
     False`` and does not make the trial partial. A stage that could not run leaves its result
-    None. ``task`` is the trial's task (:mod:`pipeline.stages.task`); ``analysis`` what the analysis
+    None. ``kinetics_3d`` is the 3-D model's kinetics, computed in the ``dynamics`` stage
+(``stages["dynamics"]["kinetics_3d"]`` says whether they ran). ``task`` is the trial's task (:mod:`pipeline.stages.task`); ``analysis`` what the analysis
     stage made of them (empty until it runs).
     """
 
@@ -86,6 +88,7 @@ class StageResults:
     kinematics: Kinematics | None = None
     signals: TrialSignals | None = None
     dynamics: TrialDynamics | None = None
+    kinetics_3d: Kinetics3D | None = None
     muscles: MuscleForces | None = None
     task: Task | None = None
     analysis: Analysis = field(default_factory=Analysis)

@@ -94,6 +94,8 @@ def trial_tables(results: Any, data: Any) -> dict[str, dict[str, np.ndarray]]:
         tables["cycles.csv"] = long_table(data.normalised)
     if results.model_3d is not None:
         tables["kinematics_3d.csv"] = results.model_3d.columns()
+    if results.kinetics_3d is not None:
+        tables["dynamics_3d.csv"] = results.kinetics_3d.columns()
     if any(table.shape[0] for side in data.normalised_3d.values() for table in side.values()):
         tables["cycles_3d.csv"] = long_table(data.normalised_3d)
     return tables

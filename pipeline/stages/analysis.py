@@ -53,12 +53,21 @@ def cycle_curves(results: StageResults) -> dict[str, dict[str, np.ndarray]]:
 def cycle_curves_3d(results: StageResults) -> dict[str, dict[str, np.ndarray]]:
     """Per side, the (T,) curves of the 3-D model that go into ``cycles_3d.csv``: its
     ``kinematics_3d.csv`` angles without the side prefix (``hip_angle_x_deg`` …,
-    ``foot_progression_deg``); empty when the model did not run."""
+    ``foot_progression_deg``), and with its kinetics the ``dynamics_3d.csv`` moments and powers
+    per kg of body mass, as the planar cycles have them (``hip_moment_x_Nm_kg`` …,
+    ``hip_power_3d_W_kg``); empty when the model did not run."""
     if results.model_3d is None:
         return {}
-    angles = results.model_3d.angles_deg
+    columns = dict(results.model_3d.angles_deg)
+    kinetics = results.kinetics_3d
+    if kinetics is not None:
+        columns |= {
+            f"{name}_kg": values / kinetics.body_mass_kg
+            for name, values in kinetics.columns().items()
+            if "_moment_" in name or "_power_" in name
+        }
     return {
-        side: {name[2:]: values for name, values in angles.items() if name.startswith(f"{side}_")}
+        side: {name[2:]: values for name, values in columns.items() if name.startswith(f"{side}_")}
         for side in SIDES
     }
 
