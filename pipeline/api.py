@@ -102,9 +102,8 @@ class ProcessedTrial:
     def tables(self) -> dict[str, pd.DataFrame]:
         """The trial's CSV tables (DESIGN §4) as pandas DataFrames, by file name without
         ``.csv``: ``"joint_centres"``, ``"kinematics"``, ``"dynamics"``, ``"muscles"``,
-        ``"grf"``, ``"cycles"``, ``"kinematics_3d"``, ``"cycles_3d"``, those the trial's stages
-        allow. Each has the columns of its
-        file in the same order; a value that cannot exist (a foot in swing has no COP) is NaN
+        ``"grf"``, ``"cycles"``, ``"kinematics_3d"``, ``"dynamics_3d"``, ``"cycles_3d"``, those
+        the trial's stages allow. Each has the columns of its file in the same order; a value that cannot exist (a foot in swing has no COP) is NaN
         (an empty cell in the file). Empty for a failed trial.
 
         Examples
@@ -114,7 +113,7 @@ class ProcessedTrial:
         >>> list(result.tables)[:6]
         ['joint_centres', 'kinematics', 'dynamics', 'muscles', 'grf', 'cycles']
         >>> list(result.tables)[6:]
-        ['kinematics_3d', 'cycles_3d']
+        ['kinematics_3d', 'dynamics_3d', 'cycles_3d']
         >>> kinematics = result.tables["kinematics"]
         >>> kinematics.columns[:4].tolist()
         ['time_s', 'head_x_m', 'head_y_m', 'hat_angle_deg']
@@ -172,8 +171,9 @@ class ProcessedTrial:
         >>> with tempfile.TemporaryDirectory() as out:
         ...     folder = result.write(out, outputs=["csv"])
         ...     sorted(p.name for p in folder.iterdir())
-        ['cycles.csv', 'cycles_3d.csv', 'dynamics.csv', 'grf.csv', 'joint_centres.csv',
-         'kinematics.csv', 'kinematics_3d.csv', 'muscles.csv', 'summary.json']
+        ['cycles.csv', 'cycles_3d.csv', 'dynamics.csv', 'dynamics_3d.csv', 'grf.csv',
+         'joint_centres.csv', 'kinematics.csv', 'kinematics_3d.csv', 'muscles.csv',
+         'summary.json']
         """
         if self._outputs is None:
             raise TrialError(self.path.name, self.cause)

@@ -400,7 +400,10 @@ def test_kinematics_3d_and_cycles_3d_through_the_api() -> None:
             assert rms(error) <= ANGLE_TARGET_DEG, (side, axis)
     cycles = result.tables["cycles_3d"]
     assert cycles.columns.tolist() == result.tables["cycles"].columns.tolist()
-    assert set(cycles["variable"]) == {name[2:] for name in expected[1:]}
+    angles = {name[2:] for name in expected[1:]}
+    kinetics = set(cycles["variable"]) - angles  # the 3-D kinetics' (tests/test_model_3d_kinetics)
+    assert angles <= set(cycles["variable"])
+    assert all("_moment_" in v or "_power_3d_" in v for v in kinetics)
     assert set(cycles["side"]) == {"r", "l"}
     assert cycles.groupby(["side", "variable", "cycle"]).size().eq(101).all()
 

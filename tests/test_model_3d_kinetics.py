@@ -217,3 +217,120 @@ def test_opensim_walk_sagittal_moments_of_our_frames_follow_opensim(tmp_path) ->
             if r < 0.95:
                 failures.append(f"{side} {joint}: r {r:.3f}, RMS {rms / 72.6:.3f} N·m/kg")
     assert not failures, "; ".join(failures)
+
+
+def test_3d_figure_draws_moment_rows_over_the_corridors_the_file_has(monkeypatch) -> None:
+    """Convention (METHODS §18, Schwartz 2008's rows): the report's 3-D figure gets a row per
+    joint moment when the cycles have them, in the three planes; the sagittal moments, the
+    frontal and transverse angles and the foot progression are drawn over a corridor, the
+    frontal and transverse moments (absent from the normative file) without; without the 3-D
+    kinetics the figure has the angle rows only."""
+    from pipeline.report import plots
+
+    normalised = {
+        side: {
+            variable: np.zeros((1, 101))
+            for row, _ in plots.CYCLE_ROWS_3D.values()
+            for variable in row.values()
+        }
+        for side in "rl"
+    }
+    assert plots.cycle_3d_figure(normalised, {"r": 60.0, "l": 60.0}, "Free").startswith("data:")
+    rows = tuple(plots.CYCLE_ROWS_3D)
+    figure = plots._CycleFigure(rows, "Free", "3d")
+    with_band = {
+        variable for key, variable in figure.panels.items() if len(figure.normative[key]) == 2
+    }
+    for joint in ("hip", "knee", "ankle"):
+        assert f"{joint}_moment_x_Nm_kg" in with_band
+        assert f"{joint}_moment_y_Nm_kg" not in with_band
+    for variable in (
+        "pelvis_angle_y_deg",
+        "hip_angle_y_deg",
+        "hip_angle_z_deg",
+        "knee_angle_y_deg",
+        "foot_progression_deg",
+    ):
+        assert variable in with_band, variable
+    drawn = []
+    original = plots._cached
+
+    def recording(kind, *args):
+        drawn.append(args[0])
+        return original(kind, *args)
+
+    angles_only = {
+        side: {v: c for v, c in curves.items() if "_moment_" not in v}
+        for side, curves in normalised.items()
+    }
+    monkeypatch.setattr(plots, "_cached", recording)
+    plots.cycle_3d_figure(angles_only, {"r": 60.0, "l": 60.0}, "Free")
+    assert drawn == [("pelvis", "hip", "knee", "ankle")]
+
+
+def test_recording_draws_the_3d_moments_as_vectors_at_the_joints(tmp_path) -> None:
+    """Convention (issue 22 item 4; simulated walk with plates): ``world/moments_3d/<side>_<joint>``
+    holds one arrow per frame where the moment is known, at the joint centre, the lab moment
+    vector at MOMENT_LENGTH_M_PER_NM_KG per N·m/kg; none where it is unknown."""
+    from test_report_rerun import SIM_WALK, read_entities, trial_results
+
+    from pipeline.report.rerun import MOMENT_LENGTH_M_PER_NM_KG, write_recording
+
+    results = trial_results(SIM_WALK, tmp_path / "cache")
+    kinetics = results.kinetics_3d
+    assert kinetics is not None
+    path = tmp_path / "recording.rrd"
+    write_recording(path, results)
+    entities = read_entities(path)
+    for side in "rl":
+        arrows = entities[f"/world/moments_3d/{side}_knee"]
+        moment = kinetics.moment_lab_Nm[f"{side}_knee"]
+        known = np.isfinite(moment).all(axis=1)
+        present = np.array([len(v) for v in arrows["Arrows3D:vectors"]])
+        np.testing.assert_array_equal(present, known.astype(int))
+        frame = int(np.flatnonzero(known)[len(np.flatnonzero(known)) // 2])
+        np.testing.assert_allclose(
+            arrows["Arrows3D:origins"][frame][0],
+            results.centres.point(f"{side}_kjc")[frame],
+            atol=1e-6,
+        )
+        np.testing.assert_allclose(
+            arrows["Arrows3D:vectors"][frame][0],
+            moment[frame] / kinetics.body_mass_kg * MOMENT_LENGTH_M_PER_NM_KG,
+            rtol=1e-5,
+            atol=1e-7,
+        )
+
+
+def test_simulated_session_scores_the_nine_variable_gps_beside_the_sagittal(tmp_path) -> None:
+    """Simulated session (sample_data/sim_normal: a walk and its static, Plug-in Gait markers,
+    so the 3-D model runs): session.json carries the nine-variable GPS (Baker et al. 2009) per
+    side and overall, beside the sagittal one and apart from it, with a GVS for each of the
+    nine variables; the session report names both scores."""
+    import json
+
+    from conftest import REPO
+
+    from pipeline.batch.batch import run_batch
+    from pipeline.batch.sessions import discover
+    from pipeline.config import load_config
+    from pipeline.stages.gait_profile import NINE_VARIABLES
+
+    run_batch(
+        discover([REPO / "sample_data" / "sim_normal"]),
+        tmp_path,
+        load_config(),
+        1,
+        ["csv", "html"],
+        False,
+    )
+    folder = tmp_path / "sim_normal"
+    record = json.loads((folder / "session.json").read_text(encoding="utf-8"))
+    assert set(record["gps"]) == {"sagittal", "nine-variable"}
+    nine = record["gps"]["nine-variable"]
+    assert set(nine) == {"r", "l", "overall"} and all(v > 0 for v in nine.values())
+    assert nine != record["gps"]["sagittal"]
+    for side in "rl":
+        assert set(record["gvs"]["nine-variable"][side]) == {v.variable for v in NINE_VARIABLES}
+    page = (folder / "session_report.html").read_text(encoding="utf-8")
+    assert "nine-variable" in page and "sagittal" in page

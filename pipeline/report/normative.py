@@ -94,6 +94,20 @@ CORRIDOR_VARIABLES: dict[str, tuple[str, str, float]] = {
     "hip_angle_x_deg": ("Joint Rotations", "Hip Flex/Extension", 1.0),
     "knee_angle_x_deg": ("Joint Rotations", "Knee Flex/Extension", 1.0),
     "ankle_angle_x_deg": ("Joint Rotations", "Ankle Dorsi/Plantarflexion", 1.0),
+    # its frontal and transverse angles: Plug-in Gait's components and signs are the 3-D
+    # model's (obliquity up +, adduction +, varus +, internal rotation +, foot progression
+    # internal +), so every sign is +1
+    "pelvis_angle_y_deg": ("Joint Rotations", "Pelvic Up/Down Obliquity", 1.0),
+    "pelvis_angle_z_deg": ("Joint Rotations", "Pelvic Int/External Rotation", 1.0),
+    "hip_angle_y_deg": ("Joint Rotations", "Hip Ad/Abduction", 1.0),
+    "hip_angle_z_deg": ("Joint Rotations", "Hip Int/External Rotation", 1.0),
+    "knee_angle_y_deg": ("Joint Rotations", "Knee Ad/Abduction", 1.0),
+    "knee_angle_z_deg": ("Joint Rotations", "Knee Int/External Rotation", 1.0),
+    "foot_progression_deg": ("Joint Rotations", "Foot Int/External Progression", 1.0),
+    # its sagittal moments (X); the file has no frontal or transverse moments
+    "hip_moment_x_Nm_kg": ("Joint Moments", "Hip Ext/Flexion", 1.0),
+    "knee_moment_x_Nm_kg": ("Joint Moments", "Knee Ext/Flexion", 1.0),
+    "ankle_moment_x_Nm_kg": ("Joint Moments", "Ankle Dorsi/Plantarflexion", 1.0),
 }
 
 

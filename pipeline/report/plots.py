@@ -98,6 +98,16 @@ CYCLE_ROWS_3D = {
         ("ankle", "foot_progression_deg"),
     )
 }
+#: With the 3-D kinetics, a row per joint moment in the same three planes (Plug-in Gait's X, Y,
+#: Z: extensor / abductor / external rotator +, per kg as ``cycles_3d.csv``).
+CYCLE_MOMENT_ROWS_3D = {
+    f"{joint} moment": (
+        dict(zip(PLANES, [f"{joint}_moment_{a}_Nm_kg" for a in "xyz"], strict=True)),
+        f"{joint} moment (N·m/kg)",
+    )
+    for joint in JOINTS
+}
+CYCLE_ROWS_3D |= CYCLE_MOMENT_ROWS_3D
 #: The cycle figures' grids: rows (variable per column, axis label) and columns.
 CYCLE_LAYOUTS = {"planar": (CYCLE_ROWS, CYCLE_COLUMNS), "3d": (CYCLE_ROWS_3D, PLANES)}
 #: Its panels' y ranges and tick steps: the sagittal ones as the planar figure's, the others
@@ -110,6 +120,11 @@ CYCLE_SCALES |= {
     **{f"{j}_angle_y_deg": (-20.0, 20.0, 10.0) for j in ("pelvis", "hip", "knee", "ankle")},
     **{f"{j}_angle_z_deg": (-30.0, 30.0, 10.0) for j in ("pelvis", "hip", "knee")},
     "foot_progression_deg": (-30.0, 30.0, 10.0),
+    **{f"{j}_moment_x_Nm_kg": CYCLE_SCALES[f"{j}_moment_Nm_kg"] for j in JOINTS},
+    "hip_moment_y_Nm_kg": (-0.5, 1.5, 0.5),
+    "knee_moment_y_Nm_kg": (-0.5, 1.0, 0.5),
+    "ankle_moment_y_Nm_kg": (-0.5, 0.5, 0.25),
+    **{f"{j}_moment_z_Nm_kg": (-0.5, 0.5, 0.25) for j in JOINTS},
 }
 
 #: SVG with its text left as text (the browser sets it: no glyphs rendered or stored) and
@@ -654,9 +669,12 @@ def cycle_3d_figure(
     speed_class: str | None = None,
 ) -> str:
     """The 3-D model's angles over the gait cycle (DESIGN §7): pelvis, hip, knee and ankle in
-    the three planes (:data:`CYCLE_ROWS_3D`), mean ± SD per side, over the normative corridors
-    of the variables the normative data holds, as :func:`cycle_figure`."""
-    rows = tuple(CYCLE_ROWS_3D)
+    the three planes (:data:`CYCLE_ROWS_3D`), and with its kinetics the joint moments
+    (:data:`CYCLE_MOMENT_ROWS_3D`), mean ± SD per side, over the normative corridors of the
+    variables the normative data holds (Schwartz 2008: the angles, the sagittal moments), as
+    :func:`cycle_figure`."""
+    moments = any("hip_moment_x_Nm_kg" in curves for curves in normalised.values())
+    rows = tuple(r for r in CYCLE_ROWS_3D if moments or r not in CYCLE_MOMENT_ROWS_3D)
     figure = _cached(_CycleFigure, rows, speed_class, "3d")
     return figure.draw(normalised, stance_percent)
 

@@ -14,6 +14,9 @@ axis. What the recording holds (entity paths):
   1 m per body weight (per 1000 N when the body mass is not known); ``world/segments_3d/<segment>``
   the 3-D model's segment frames (DESIGN §7) as three arrows of :data:`AXIS_LENGTH_M` from the
   segment's origin along its x, y and z axes (colours :data:`AXIS_COLOURS`);
+  ``world/moments_3d/<side>_<joint>`` the 3-D joint moments (the internal moment on the
+  distal segment, METHODS §17) as lab vectors at the hip, knee and ankle centres,
+  :data:`MOMENT_LENGTH_M_PER_NM_KG` per N·m/kg;
 * ``plots/<quantity>/<joint>/r|l`` — joint angles (deg), moments (N·m), powers (W), and
   ``plots/grf_N/<x|y>/r|l`` the measured GRF in the sagittal frame (``r_est`` / ``l_est``: the
   GRF estimated from kinematics);
@@ -60,6 +63,11 @@ AXIS_LENGTH_M = 0.1
 AXIS_COLOURS = ((230, 140, 30), (150, 80, 200), (40, 110, 220))
 #: Each leg as one strip through its points (the foot closed back to the AJC).
 LEG_CHAIN = ("hjc", "kjc", "ajc", "heel", "toe", "ajc")
+#: Length of a joint-moment arrow per N·m/kg: walking's peaks (≈ 1.5 N·m/kg) about a leg's
+#: third.
+MOMENT_LENGTH_M_PER_NM_KG = 0.2
+#: Joint of each 3-D moment → its centre in :class:`~pipeline.model.centres.JointCentres`.
+MOMENT_CENTRES = {"hip": "hjc", "knee": "kjc", "ankle": "ajc"}
 
 
 def _rerun():
@@ -123,6 +131,27 @@ def send_axes(rec, entity: str, index, origin: np.ndarray, axes: np.ndarray) -> 
             colors=np.tile(np.asarray(AXIS_COLOURS, dtype=np.uint8), (int(keep.sum()), 1)),
         ).partition(3 * keep.astype(int)),
     )
+
+
+def send_moments(rec, index, kinetics: Any, centres: Any) -> None:
+    """The 3-D joint moments (:class:`~pipeline.stages.newton_euler_3d.Kinetics3D`, lab
+    vectors) as one arrow per joint and frame at its centre, in the side's colour; frames
+    where a moment is unknown are left out."""
+    rr = _rerun()
+    scale = MOMENT_LENGTH_M_PER_NM_KG / kinetics.body_mass_kg
+    for key, moment in kinetics.moment_lab_Nm.items():
+        side, joint = key.split("_")
+        origin = centres.point(f"{side}_{MOMENT_CENTRES[joint]}")
+        keep = np.all(np.isfinite(moment), axis=1) & np.all(np.isfinite(origin), axis=1)
+        rec.send_columns(
+            f"world/moments_3d/{key}",
+            index,
+            rr.Arrows3D.columns(
+                origins=origin[keep],
+                vectors=moment[keep] * scale,
+                colors=np.tile(SIDE_COLOURS[side], (int(keep.sum()), 1)).astype(np.uint8),
+            ).partition(keep.astype(int)),
+        )
 
 
 def lab_from_sagittal(xy: np.ndarray, lateral_m: np.ndarray, trial: Trial) -> np.ndarray:
@@ -189,6 +218,8 @@ def _send_world(rec, index, results: StageResults) -> None:
     centres = results.centres
     if centres is None:
         return
+    if results.kinetics_3d is not None:
+        send_moments(rec, index, results.kinetics_3d, centres)
     lab = {f"{s}_{j}": centres.point(f"{s}_{j}") for s in SIDES for j in ("hjc", "kjc", "ajc")}
     for side in SIDES:
         lab[f"{side}_heel"] = centres.heel.get(side, np.full_like(centres.r_hjc, np.nan))
