@@ -103,8 +103,9 @@ class ProcessedTrial:
         """The trial's CSV tables (DESIGN §4) as pandas DataFrames, by file name without
         ``.csv``: ``"joint_centres"``, ``"kinematics"``, ``"dynamics"``, ``"muscles"``,
         ``"grf"``, ``"cycles"``, ``"kinematics_3d"``, ``"dynamics_3d"``, ``"cycles_3d"``, those
-        the trial's stages allow. Each has the columns of its file in the same order; a value that cannot exist (a foot in swing has no COP) is NaN
-        (an empty cell in the file). Empty for a failed trial.
+        the trial's stages allow. Each has the columns of its file in the same order; a value
+        that cannot exist (a foot in swing has no COP) is NaN (an empty cell in the file). Empty
+        for a failed trial.
 
         Examples
         --------

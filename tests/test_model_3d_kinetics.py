@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 from conftest import reference_module, shared_path
 from test_newton_euler_3d import (
-    COMPARE_HZ,
     JOINT_LABELS,
     MOMENT_R,
     MOMENT_RMS,

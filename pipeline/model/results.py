@@ -76,8 +76,9 @@ class StageResults:
     does not apply to the trial (a static trial's dynamics) is skipped with ``"applies":
     False`` and does not make the trial partial. A stage that could not run leaves its result
     None. ``kinetics_3d`` is the 3-D model's kinetics, computed in the ``dynamics`` stage
-(``stages["dynamics"]["kinetics_3d"]`` says whether they ran). ``task`` is the trial's task (:mod:`pipeline.stages.task`); ``analysis`` what the analysis
-    stage made of them (empty until it runs).
+    (``stages["dynamics"]["kinetics_3d"]`` says whether they ran). ``task`` is the trial's task
+    (:mod:`pipeline.stages.task`); ``analysis`` what the analysis stage made of them (empty
+    until it runs).
     """
 
     trial: Trial
