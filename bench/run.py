@@ -48,6 +48,7 @@ STAGES = [
     ("planar", "pipeline.stages.planar", "planar_kinematics"),
     ("signals", "pipeline.stages.signal_stage", "trial_signals"),
     ("dynamics", "pipeline.stages.dynamics", "trial_dynamics"),
+    ("kinetics_3d", "pipeline.stages.newton_euler_3d", "trial_kinetics_3d"),
     ("muscles", "pipeline.stages.muscles", "muscle_forces"),
 ]
 
