@@ -132,9 +132,11 @@ def test_toe_deleted_drops_the_foot_alone(whole_walk, tmp_path):
             key = f"{side}_{joint}"
             assert _rms_deg(kin.angles_rad[key], whole[key]) <= HIP_KNEE_RMS_DEG, key
     dynamics = results.stages["dynamics"]
+    reason = "segment without kinematics (r foot: no RTOE): no joint moments"
     assert dynamics == {
         "status": "skipped",
-        "reason": "segment without kinematics (r foot: no RTOE): no joint moments",
+        "reason": reason,
+        "kinetics_3d": {"status": "skipped", "reason": reason},  # the 3-D foot lacks RTOE too
     }
 
 
