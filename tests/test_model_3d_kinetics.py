@@ -59,7 +59,11 @@ def test_pipeline_moments_and_powers_match_vicon(name: str) -> None:
     ``*HipMoment`` … (N·mm/kg) and ``*Power`` (W/kg), over each foot's stance on a valid plate,
     both low-passed at 10 Hz after the fact (the kinetics ran at the signals stage's cutoff).
     Each moment component within 0.05 N·m/kg RMS and, where Vicon's has signal (SD over stance
-    ≥ 0.05 N·m/kg), r ≥ 0.98; the total power (Vicon's Z) within 0.1 W/kg RMS."""
+    ≥ 0.05 N·m/kg), r ≥ 0.98; the total power (Vicon's Z) within 0.1 W/kg RMS.
+
+    Measured over the three files (both sides; FlatFoot-Hole left only): lowest r of a
+    component with signal 0.993 (FlatFoot-Full right hip Y), highest moment RMS 0.026 N·m/kg
+    (Motion3_FF left hip X), power RMS 0.014-0.068 W/kg."""
     result = pig_run(name)
     assert result.stages["dynamics"]["kinetics_3d"]["status"] == "ok"
     table = result.tables["dynamics_3d"]
@@ -161,10 +165,11 @@ def test_without_the_3d_model_the_kinetics_are_skipped_with_the_reason() -> None
 @pytest.mark.shared
 @pytest.mark.xfail(
     strict=True,
-    reason="measured r: right hip 0.849, left hip 0.779, left knee 0.899 (the others ≥ 0.96): "
+    reason="measured r: right hip 0.849, left hip 0.779, left knee 0.899 (the others >= 0.96): "
     "our joint centres are not the scaled gait2354 model's (Davis HJC 32-38 mm anterior of "
-    "OpenSim's hip, left KJC 17 mm off); with OpenSim's centres and our own frames r ≥ 0.951 "
-    "on every joint, with OpenSim's bodies too 0.973-0.998",
+    "OpenSim's hip, left KJC 17 mm off). OpenSim's hip centres alone (kinetics at 6 Hz) give hip r "
+    "0.963 / 0.928, its knee and ankle centres alone left knee 0.981; all its centres with our "
+    "frames r >= 0.951 on every joint",
 )
 def test_opensim_walk_sagittal_moments_of_our_frames_follow_opensim(tmp_path) -> None:
     """OpenSim reference (issue 22 must-show, r ≥ 0.95): OpenSim 4's InverseDynamicsTool on
