@@ -438,7 +438,7 @@ class MusclesSettings:
 @dataclass(frozen=True)
 class ReportSettings:
     """``[report]``: the outputs ``gait run`` writes by default, and the normative curves the
-    session report draws and scores against (:data:`pipeline.report.normative.SOURCES`)."""
+    session report draws and scores against (:data:`pipeline.model.normative.SOURCES`)."""
 
     outputs: tuple[str, ...]
     normative: str

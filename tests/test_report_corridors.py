@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from conftest import REPO, shared_path
 
-from pipeline.report import normative
+from pipeline.model import normative
 
 NORMATIVE = ("normative",)
 

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 from conftest import shared_path
 
-from pipeline.report import html, normative
+from pipeline.model import normative
+from pipeline.report import html
 from pipeline.stages.spatiotemporal import PARAMETERS
 
 SOURCED = {"stance", "swing", "initial_double_support", "double_support"}

@@ -246,7 +246,7 @@ def test_cycle_scales_hold_the_free_speed_corridors():
     """Each panel's clinical range takes in Schwartz 2008's free-speed corridor (mean ± 1 SD,
     METHODS §18; the shared data's values, independent of the pipeline), so that at the usual
     speed the corridor never widens the axis by itself."""
-    from pipeline.report.normative import CORRIDOR_VARIABLES, corridor
+    from pipeline.model.normative import CORRIDOR_VARIABLES, corridor
     from pipeline.report.plots import CYCLE_SCALES
 
     for name in CORRIDOR_VARIABLES:

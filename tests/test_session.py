@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from conftest import shared_path
 
-from pipeline.report import normative
+from pipeline.model import normative
 from pipeline.stages.gait_profile import (
     GPS_PERCENT,
     NINE_VARIABLES,

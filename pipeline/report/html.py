@@ -16,11 +16,11 @@ from typing import Any
 import numpy as np
 from jinja2 import Environment, FileSystemLoader, select_autoescape
 
+from ..model import normative
 from ..model.results import Analysis, StageResults
 from ..model.subject import as_float, source_kind
 from ..model.trial import SIDES
 from ..stages.spatiotemporal import PARAMETERS
-from . import normative
 from .colours import SIDE_HEX
 
 TEMPLATES = Path(__file__).parent / "templates"

@@ -12,7 +12,7 @@ their axes, kept per set of axis limits, and their curves (:class:`_LayeredFigur
 timings behind these choices are in bench/figures.md.
 
 Normative corridors (METHODS §18): Schwartz et al. (2008)'s mean ± 1 SD of the trial's speed
-class (:mod:`pipeline.report.normative`), shaded grey behind the curves of level walking; they
+class (:mod:`pipeline.model.normative`), shaded grey behind the curves of level walking; they
 belong to the background layer, so each speed class has its own figure.
 """
 
@@ -34,10 +34,10 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.ticker import MaxNLocator, MultipleLocator
 
+from ..model.normative import corridor
 from ..stages.cycles import PERCENT
 from ..stages.newton_euler import JOINTS
 from .colours import SIDE_HEX
-from .normative import corridor
 
 SIDE_COLOURS = SIDE_HEX
 CORRIDOR_COLOUR = "#d9d9d9"  # the normative mean ± 1 SD, behind the sides' own bands

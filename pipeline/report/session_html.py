@@ -17,12 +17,12 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from ..model import normative
 from ..model.trial import SIDES
 from ..stages.cycles import PERCENT
 from ..stages.gait_profile import GPS_MCID_DEG, SAGITTAL
 from ..stages.session import SessionAnalysis, SubjectSession
 from ..stages.spatiotemporal import PARAMETERS
-from . import normative
 from .colours import SIDE_HEX
 from .html import environment
 from .plots import CORRIDOR_COLOUR, CYCLE_SCALES, SIDE_NAMES, _band, _scale_limits, _style, _svg

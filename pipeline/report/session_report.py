@@ -24,11 +24,11 @@ from typing import Any
 
 import numpy as np
 
+from ..model import normative
 from ..model.trial import SIDES
 from ..stages.cycles import PERCENT
 from ..stages.gait_profile import GPS_MCID_DEG
 from ..stages.session import SessionAnalysis, SubjectSession, TrialCycles, session_analysis
-from . import normative
 from .tables import write_csv
 
 SESSION_REPORT = "session_report.html"

@@ -32,9 +32,9 @@ from typing import Any
 
 import numpy as np
 
+from ..model import normative
 from ..model.subject import source_kind
 from ..model.trial import SIDES
-from ..report import normative
 from .cycles import PERCENT
 from .gait_profile import NINE_VARIABLES, SAGITTAL, GaitProfile, at_score_points, gait_profile
 from .spatiotemporal import PARAMETERS, mean_sd_n
@@ -184,7 +184,7 @@ class SessionAnalysis:
 
 def session_analysis(session: str, trials: Sequence[TrialCycles], source: str) -> SessionAnalysis:
     """The session of ``trials`` scored against normative ``source`` (a key of
-    :data:`pipeline.report.normative.SOURCES`)."""
+    :data:`pipeline.model.normative.SOURCES`)."""
     left_out = {t.trial: why for t in trials if (why := left_out_reason(t)) is not None}
     used = [t for t in trials if t.trial not in left_out]
     groups = by_subject(used)
