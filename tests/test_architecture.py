@@ -1,4 +1,5 @@
-"""The package's import graph has no cycle (issue 19 item 4; DESIGN §1: data moves one way).
+"""The package's import graph has no cycle (issue 19 item 4; DESIGN §1: data moves one way), and
+the layers that compute never import the report layer (issue 20).
 
 Structural test, no numbers: every module of ``pipeline/`` is parsed with :mod:`ast` (nothing is
 imported), each ``import`` and ``from ... import`` statement anywhere in the file, inside
@@ -95,3 +96,40 @@ def test_pipeline_has_no_import_cycle():
     """Structural: no strongly connected component in pipeline/'s import graph."""
     cycles = strongly_connected(import_graph())
     assert cycles == [], "import cycles: " + "; ".join(" <-> ".join(c) for c in cycles)
+
+
+#: The layers that compute (DESIGN §1: the report formats results and computes nothing new), none
+#: of which may import the report layer: data moves from them to it, never back.
+COMPUTING_LAYERS = ("pipeline.io", "pipeline.model", "pipeline.stages")
+
+
+def _in(module: str, package: str) -> bool:
+    return module == package or module.startswith(package + ".")
+
+
+def test_layering_finder_finds_a_known_breach():
+    """Analytic case: a stage importing a report module is found; the report importing a stage
+    and a module whose name only begins like a layer's (``pipeline.models``) are not breaches."""
+    graph = {
+        "pipeline.stages.a": {"pipeline.report.b"},
+        "pipeline.report.b": {"pipeline.stages.a"},
+        "pipeline.models.c": {"pipeline.report.b"},
+    }
+    assert report_imports(graph) == ["pipeline.stages.a -> pipeline.report.b"]
+
+
+def report_imports(graph: dict[str, set[str]]) -> list[str]:
+    """Every edge from a module of :data:`COMPUTING_LAYERS` to ``pipeline.report``."""
+    return [
+        f"{module} -> {dep}"
+        for module, deps in sorted(graph.items())
+        if any(_in(module, layer) for layer in COMPUTING_LAYERS)
+        for dep in sorted(deps)
+        if _in(dep, "pipeline.report")
+    ]
+
+
+def test_stages_never_import_the_report():
+    """Structural: pipeline.stages, pipeline.model and pipeline.io never import pipeline.report."""
+    breaches = report_imports(import_graph())
+    assert breaches == [], "the report layer imported by: " + "; ".join(breaches)
