@@ -92,7 +92,9 @@ class ProcessedTrial:
         self.cause = cause
         self.status = "failed" if results is None else results.status
         self._config = config
-        self._outputs = None if results is None else TrialOutputs(results)
+        self._outputs = (
+            None if results is None else TrialOutputs(results, config["report"]["normative"])
+        )
         self.stages: dict[str, Any] = self.summary.get("stages", {})
 
     def __repr__(self) -> str:

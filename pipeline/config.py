@@ -234,7 +234,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
             "schwartz2008",
             "pinzone2014 centre one",
             "pinzone2014 centre two",
-            doc="normative curves of the session report and its gait profile score",
+            doc="normative curves of the reports and the gait profile score",
         ),
     },
 }
@@ -438,7 +438,8 @@ class MusclesSettings:
 @dataclass(frozen=True)
 class ReportSettings:
     """``[report]``: the outputs ``gait run`` writes by default, and the normative curves the
-    session report draws and scores against (:data:`pipeline.model.normative.SOURCES`)."""
+    trial and session reports draw and the session scores against
+    (:data:`pipeline.model.normative.SOURCES`)."""
 
     outputs: tuple[str, ...]
     normative: str

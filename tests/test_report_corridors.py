@@ -149,3 +149,57 @@ def test_report_rerun_and_video_share_the_side_colours(tmp_path):
     assert "#c0392b" not in page and "#2166ac" not in page  # the old right red, left blue
     shown = re.search(r'data-corridor="([^"]+)"', page).group(1)
     assert shown in _shared_class_means()  # a level walk names its speed class under the figure
+
+
+def test_trial_report_corridors_follow_the_normative_setting(tmp_path, monkeypatch):
+    """Independent reference (data/normative, Pinzone 2014): with ``[report] normative =
+    "pinzone2014 centre one"`` a simulated level walk's trial report draws the bands of that
+    centre, each equal to the shared file's curve (mean and SD at every 2 % of the cycle), and
+    its caption names Pinzone, not Schwartz; the spatiotemporal normal values stay Schwartz
+    2008's (the only source with event timing)."""
+    from pipeline.batch.run import process_trial
+    from pipeline.batch.sessions import discover
+    from pipeline.config import load_config
+    from pipeline.report import plots
+
+    drawn: dict[str, normative.Corridor] = {}
+
+    def spy(variable, speed, source="schwartz2008"):
+        band = normative.corridor(variable, speed, source)
+        if band is not None:
+            drawn[variable] = band
+        return band
+
+    monkeypatch.setattr(plots, "corridor", spy)
+    config = load_config({"report": {"normative": "pinzone2014 centre one"}})
+    (job,) = [j for j in discover([REPO / "sample_data" / "sim_normal"]) if j.trial_id == "walk"]
+    process_trial(job, tmp_path, config, ["html"], use_cache=False)
+    page = (tmp_path / job.session / "walk" / "report.html").read_text(encoding="utf-8")
+
+    caption = re.search(r"<p [^>]*data-corridor=[^>]*>(.*?)</p>", page, re.S).group(1)
+    assert "Pinzone et al. 2014, centre one" in caption and "Schwartz" not in caption
+    assert 'data-normative="pinzone2014 centre one"' in page
+    assert re.search(r"data-normal=\"[^\"]+\">[^<]*Normal: Schwartz et al. 2008", page)
+    shared = _shared_rows("pinzone2014_curves.csv")
+    assert {"knee_flexion_deg", "ankle_moment_Nm_kg", "hip_power_W_kg"} <= drawn.keys()
+    for variable, band in drawn.items():
+        quantity, name, sign = normative.CORRIDOR_VARIABLES[variable]
+        pinzone = normative.PINZONE_NAMES[(quantity, name)]
+        rows = sorted(
+            (
+                r
+                for r in shared
+                if (r["quantity"], r["variable"], r["centre"]) == (quantity, pinzone, "centre one")
+            ),
+            key=lambda r: float(r["percent"]),
+        )
+        np.testing.assert_array_equal(band.percent, np.arange(0.0, 101.0, 2.0))
+        np.testing.assert_allclose(band.mean, [sign * float(r["mean"]) for r in rows], atol=1e-12)
+        np.testing.assert_allclose(band.sd, [abs(float(r["sd"])) for r in rows], atol=1e-12)
+
+
+def test_pinzone_corridor_needs_no_speed_class_and_schwartz_does():
+    """Schwartz 2008's curves are chosen by the speed class (none without one); Pinzone 2014's
+    by the centre, so they exist without a speed class (a trial without a leg length)."""
+    assert normative.corridor("knee_flexion_deg", None) is None
+    assert normative.corridor("knee_flexion_deg", None, "pinzone2014 centre two") is not None

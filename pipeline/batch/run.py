@@ -326,7 +326,7 @@ def process_trial(
         final.parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=f".{job.trial_id}.partial-", dir=final.parent))
         stage_results = run_stages(job, Settings.from_config(config), cache, ingest_only)
-        write_outputs(tmp, stage_results, outputs)
+        write_outputs(tmp, stage_results, outputs, config["report"]["normative"])
         result.status = stage_results.status
         result.key_results = key_results(stage_results)
         if before_rename is not None:

@@ -167,13 +167,18 @@ def speed_class(dimensionless: float) -> str:
 
 
 @cache
-def corridor(variable: str, speed: str) -> Corridor | None:
-    """The corridor of a plotted ``variable`` (:data:`CORRIDOR_VARIABLES`) in speed class
-    ``speed``, in the pipeline's sign; None where the variable has no counterpart."""
-    if variable not in CORRIDOR_VARIABLES:
+def corridor(variable: str, speed: str | None, source: str = "schwartz2008") -> Corridor | None:
+    """The corridor of a plotted ``variable`` (:data:`CORRIDOR_VARIABLES`) in ``source`` (a key
+    of :data:`SOURCES`; for Schwartz 2008 at speed class ``speed``), in the pipeline's sign;
+    None where the variable has no counterpart, where Schwartz's curves have no speed class to
+    be chosen by, or where the source has no such curve."""
+    if variable not in CORRIDOR_VARIABLES or (speed is None and SOURCES[source][2] is None):
         return None
     quantity, name, sign = CORRIDOR_VARIABLES[variable]
-    band = reference_curve("schwartz2008", quantity, name, speed)
+    try:
+        band = reference_curve(source, quantity, name, speed or "")
+    except ValueError:
+        return None
     return Corridor(band.percent, sign * band.mean, band.sd)
 
 

@@ -161,13 +161,18 @@ def standing_posture(results: StageResults) -> str:
     return plots.standing_figure(mean, np.array(seen) if seen else None, trial.axes)
 
 
-def corridor_choice(results: StageResults, data: Analysis) -> dict[str, Any]:
-    """The normative corridors of a trial's cycle figure (METHODS §18): Schwartz et al. (2008)'s
-    speed class nearest the trial's dimensionless speed (mean speed over the sides' cycles; mean
-    leg length of the subject values, the static's where the trial has none), or why there are
-    none (``reason``): they are level walking's (METHODS §16)."""
+def corridor_choice(
+    results: StageResults, data: Analysis, source: str = "schwartz2008"
+) -> dict[str, Any]:
+    """The normative corridors of a trial's cycle figure (METHODS §18): the curves of ``source``
+    (``[report] normative``, ``normative`` with its caption ``curves``) and Schwartz et al.
+    (2008)'s speed class nearest the trial's dimensionless speed (mean speed over the sides'
+    cycles; mean leg length of the subject values, the static's where the trial has none), which
+    chooses Schwartz's curves and gives the spatiotemporal normal values, or why there are none
+    (``reason``): they are level walking's (METHODS §16)."""
     if results.task is not None and not results.task.level_walking:
         return {"reason": results.task.not_level_walking}
+    curves = {"normative": source, "curves": normative.SOURCES[source][3]}
     speeds = [
         v
         for side in SIDES
@@ -189,9 +194,13 @@ def corridor_choice(results: StageResults, data: Analysis) -> dict[str, Any]:
         missing = " and ".join(
             name for name, known in (("walking speed", speeds), ("leg length", legs)) if not known
         )
-        return {"reason": f"no {missing} to choose the speed class by"}
+        reason = f"no {missing} to choose the speed class by"
+        if normative.SOURCES[source][2] is None:  # the speed class chooses the source's curves
+            return {"reason": reason}
+        return {**curves, "reason": reason}
     dimensionless = normative.dimensionless_speed(float(np.mean(speeds)), float(np.mean(legs)))
     return {
+        **curves,
         "source": normative.SOURCE,
         "speed_class": normative.speed_class(dimensionless),
         "dimensionless_speed": dimensionless,
@@ -200,29 +209,40 @@ def corridor_choice(results: StageResults, data: Analysis) -> dict[str, Any]:
 
 
 def report_context(
-    results: StageResults, data: Analysis, summary: dict[str, Any]
+    results: StageResults,
+    data: Analysis,
+    summary: dict[str, Any],
+    normative_source: str = "schwartz2008",
 ) -> dict[str, Any]:
-    """Everything the template shows, figures included (as data URIs)."""
+    """Everything the template shows, figures included (as data URIs), the corridors those of
+    ``normative_source`` (``[report] normative``)."""
     from . import plots
 
     trial = results.trial
     dyn = None if results.dynamics is None else results.dynamics.dynamics
     figures: dict[str, str] = {}
-    corridors = corridor_choice(results, data)
+    corridors = corridor_choice(results, data, normative_source)
     if trial.n_frames and (trial.events or trial.events_used):
         span = (float(trial.time_s[0]), float(trial.time_s[-1]))
         figures["timeline"] = plots.timeline_figure(trial.events, trial.events_used, span)
     if any(t.shape[0] for side in data.normalised.values() for t in side.values()):
         stance = _stance_percent(data)
         figures["cycles"] = plots.cycle_figure(
-            data.normalised, stance, dyn is not None, corridors.get("speed_class")
+            data.normalised,
+            stance,
+            dyn is not None,
+            corridors.get("speed_class"),
+            corridors.get("normative"),
         )
     static = static_context(results, summary)
     if static is not None:
         figures["standing"] = standing_posture(results)
     if any(t.shape[0] for side in data.normalised_3d.values() for t in side.values()):
         figures["cycles_3d"] = plots.cycle_3d_figure(
-            data.normalised_3d, _stance_percent(data), corridors.get("speed_class")
+            data.normalised_3d,
+            _stance_percent(data),
+            corridors.get("speed_class"),
+            corridors.get("normative"),
         )
     grf = summary_grf(results)
     if grf:
@@ -274,15 +294,23 @@ def summary_grf(results: StageResults) -> dict[str, np.ndarray]:
     return columns
 
 
-def render_report(results: StageResults, data: Analysis, summary: dict[str, Any]) -> str:
-    """The report page of one trial as HTML text."""
-    return (
-        environment().get_template("report.html.j2").render(report_context(results, data, summary))
-    )
+def render_report(
+    results: StageResults,
+    data: Analysis,
+    summary: dict[str, Any],
+    normative_source: str = "schwartz2008",
+) -> str:
+    """The report page of one trial as HTML text, its corridors ``normative_source``'s."""
+    context = report_context(results, data, summary, normative_source)
+    return environment().get_template("report.html.j2").render(context)
 
 
 def write_report(
-    path: Path, results: StageResults, data: Analysis, summary: dict[str, Any]
+    path: Path,
+    results: StageResults,
+    data: Analysis,
+    summary: dict[str, Any],
+    normative_source: str = "schwartz2008",
 ) -> None:
-    """Write ``report.html`` (UTF-8)."""
-    path.write_text(render_report(results, data, summary), encoding="utf-8")
+    """Write ``report.html`` (UTF-8), its corridors ``normative_source``'s."""
+    path.write_text(render_report(results, data, summary, normative_source), encoding="utf-8")

@@ -11,9 +11,10 @@ cycle, whose x axis is the same for every trial, are drawn in two layers overlai
 their axes, kept per set of axis limits, and their curves (:class:`_LayeredFigure`). The
 timings behind these choices are in bench/figures.md.
 
-Normative corridors (METHODS §18): Schwartz et al. (2008)'s mean ± 1 SD of the trial's speed
-class (:mod:`pipeline.model.normative`), shaded grey behind the curves of level walking; they
-belong to the background layer, so each speed class has its own figure.
+Normative corridors (METHODS §18): the mean ± 1 SD of ``[report] normative`` (Schwartz et al.
+2008's at the trial's speed class by default; :mod:`pipeline.model.normative`), shaded grey
+behind the curves of level walking; they belong to the background layer, so each source and
+speed class has its own figure.
 """
 
 from __future__ import annotations
@@ -271,9 +272,11 @@ class _CycleFigure(_LayeredFigure):
         rows: Sequence[str],
         speed_class: str | None = None,
         layout: str = "planar",
+        source: str | None = "schwartz2008",
     ) -> None:
         self.rows = rows
         self.speed_class = speed_class
+        self.source = source
         self.table, self.columns = CYCLE_LAYOUTS[layout]
         self.height = 2.6 * len(rows) + 0.5
         super().__init__()
@@ -324,7 +327,7 @@ class _CycleFigure(_LayeredFigure):
         its % cycle axis."""
         variable = self.panels[r, c]
         extent = []
-        band = None if self.speed_class is None else corridor(variable, self.speed_class)
+        band = None if self.source is None else corridor(variable, self.speed_class, self.source)
         if band is not None:
             low, high = band.mean - band.sd, band.mean + band.sd
             ax.fill_between(band.percent, low, high, color=CORRIDOR_COLOUR, lw=0)
@@ -639,25 +642,29 @@ def cycle_figure(
     stance_percent: Mapping[str, float | None],
     with_dynamics: bool,
     speed_class: str | None = None,
+    source: str | None = "schwartz2008",
 ) -> str:
     """Joint angles (and moments and powers) over the gait cycle: mean ± SD over cycles per side
-    over the normative corridors of Schwartz et al. (2008)'s ``speed_class`` (None: no corridor,
-    as for tasks other than level walking, METHODS §16 and §18); a dotted line at each side's mean
-    foot off."""
+    over the normative corridors of ``source`` (``[report] normative``; Schwartz et al. 2008's
+    at ``speed_class``; None: no corridor, as for tasks other than level walking, METHODS §16
+    and §18); a dotted line at each side's mean foot off."""
     rows = ("angle", "moment", "power") if with_dynamics else ("angle",)
-    return _cached(_CycleFigure, rows, speed_class).draw(normalised, stance_percent)
+    return _cached(_CycleFigure, rows, speed_class, "planar", source).draw(
+        normalised, stance_percent
+    )
 
 
 def cycle_3d_figure(
     normalised: Mapping[str, Mapping[str, np.ndarray]],
     stance_percent: Mapping[str, float | None],
     speed_class: str | None = None,
+    source: str | None = "schwartz2008",
 ) -> str:
     """The 3-D model's angles over the gait cycle (DESIGN §7): pelvis, hip, knee and ankle in
     the three planes (:data:`CYCLE_ROWS_3D`), mean ± SD per side, over the normative corridors
     of the variables the normative data holds, as :func:`cycle_figure`."""
     rows = tuple(CYCLE_ROWS_3D)
-    figure = _cached(_CycleFigure, rows, speed_class, "3d")
+    figure = _cached(_CycleFigure, rows, speed_class, "3d", source)
     return figure.draw(normalised, stance_percent)
 
 

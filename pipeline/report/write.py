@@ -24,15 +24,17 @@ CYCLE_TABLES = {"cycles.csv", "cycles_3d.csv"}
 
 class TrialOutputs:
     """One trial's outputs before they are files: its CSV tables as columns, its
-    ``summary.json`` as a dictionary, and the writers of every output.
+    ``summary.json`` as a dictionary, and the writers of every output; the report's corridors
+    are those of ``normative_source`` (``[report] normative``).
 
     The derived results every output shares are the analysis stage's
     (``results.analysis``, :mod:`pipeline.stages.analysis`): the outputs only format them.
     """
 
-    def __init__(self, results: Any) -> None:
+    def __init__(self, results: Any, normative_source: str = "schwartz2008") -> None:
         self.results = results
         self.data = results.analysis
+        self.normative_source = normative_source
 
     def tables(self) -> dict[str, dict[str, np.ndarray]]:
         """CSV file name (``kinematics.csv``) → its columns in order, for the tables the
@@ -65,7 +67,7 @@ class TrialOutputs:
         if "html" in outputs:
             from .html import write_report
 
-            write_report(folder / "report.html", results, self.data, summary)
+            write_report(folder / "report.html", results, self.data, summary, self.normative_source)
         # Each writer is imported only when its output is asked for (rerun, cv2, pandas are slow).
         video = None
         if "video" in outputs:
@@ -86,9 +88,12 @@ class TrialOutputs:
             write_opensim(folder / "opensim", results, tables)
 
 
-def write_outputs(folder: Path, results: Any, outputs: list[str]) -> None:
-    """Write every requested output of one trial into ``folder`` (which exists and is empty)."""
-    TrialOutputs(results).write(folder, outputs)
+def write_outputs(
+    folder: Path, results: Any, outputs: list[str], normative_source: str = "schwartz2008"
+) -> None:
+    """Write every requested output of one trial into ``folder`` (which exists and is empty),
+    the report's corridors ``normative_source``'s (``[report] normative``)."""
+    TrialOutputs(results, normative_source).write(folder, outputs)
 
 
 def key_results(results: Any) -> dict[str, Any]:
