@@ -3,11 +3,12 @@
 Playwright (the dev extra) drives the system's Chromium, headless and off the network
 (../shared/BROWSER.md); one browser and one run of ``sample_data`` (two sessions, each a static
 and a walk) with ``--outputs html`` serve every test. Each ``*.html`` under the output folder
-(trial reports, ``index.html``, a session report where the run writes one) must load without a
+(trial reports, ``index.html``, each session's ``session_report.html``) must load without a
 console error, a page error or a failed request, and show every image decoded (no ``<img>``
 with ``naturalWidth`` 0); each trial report must carry the figures its ``summary.json`` says it
-has data for. Without Playwright or ``/usr/bin/chromium`` the tests skip, except under
-GAIT_REQUIRE_SHARED=1 (CI installs Chromium in ``.ci/run``), where they fail.
+has data for, each session report its figure and scores per subject, and the index must link
+the session reports before the trials. Without Playwright or ``/usr/bin/chromium`` the tests
+skip, except under GAIT_REQUIRE_SHARED=1 (CI installs Chromium in ``.ci/run``), where they fail.
 """
 
 from __future__ import annotations
@@ -76,20 +77,34 @@ def open_page(browser, path: Path) -> dict:
             plot: i.dataset.plot || null, alt: i.alt, ok: i.complete && i.naturalWidth > 0}))"""
     )
     links = page.evaluate("() => Array.from(document.links).map(a => a.href)")
+    subjects = page.evaluate(
+        """() => Array.from(document.querySelectorAll("section[data-subject]")).map(s => ({
+            figures: Array.from(s.querySelectorAll("img[data-plot]"))
+                .filter(i => i.complete && i.naturalWidth > 0).map(i => i.dataset.plot),
+            scores: s.querySelectorAll("table[data-score]").length}))"""
+    )
     page.close()
-    return {"problems": problems, "images": images, "links": links}
+    return {"problems": problems, "images": images, "links": links, "subjects": subjects}
+
+
+def local_targets(links: list[str]) -> list[Path]:
+    """The files a page's ``file:`` links point to, in the page's order."""
+    return [Path(unquote(urlparse(a).path)).resolve() for a in links if a.startswith("file:")]
 
 
 def expected_figures(summary: dict) -> set[str]:
     """The figures a trial report must show, from what its summary.json says the trial has:
     the standing posture for a static, the event timeline and cycle curves for a walk with
-    events, the GRF with plates, the residual with the dynamics, the muscles with their stage."""
+    events (the 3-D model's too when it ran), the GRF with plates, the residual with the
+    dynamics, the muscles with their stage."""
     if summary["static"]:
         return {"standing"}
     stages = summary["stages"]
     figures = set()
     if summary["events_used"]:
         figures |= {"timeline", "cycles"}
+        if stages.get("model_3d", {}).get("status") == "ok":
+            figures.add("cycles_3d")
     if summary["force_plates"]:
         figures.add("grf")
     if stages.get("dynamics", {}).get("status") == "ok":
@@ -113,10 +128,15 @@ def test_a_broken_image_and_a_script_error_are_caught(browser, tmp_path):
 
 
 def test_the_run_writes_the_pages_to_check(out):
-    """The run has an index and a report per trial (2 sessions × static and walk)."""
+    """The run has an index, a report per trial (2 sessions × static and walk) and a session
+    report per session (DESIGN §4)."""
     names = [p.relative_to(out).as_posix() for p in pages(out)]
     assert "index.html" in names
     assert len([n for n in names if n.endswith("/report.html")]) == 4
+    assert {n for n in names if n.endswith("session_report.html")} == {
+        "sim_noisy/session_report.html",
+        "sim_normal/session_report.html",
+    }
 
 
 def test_every_page_loads_without_errors_and_every_image_decodes(out, browser):
@@ -130,21 +150,36 @@ def test_every_page_loads_without_errors_and_every_image_decodes(out, browser):
 
 def test_each_trial_report_has_its_figures(out, browser):
     """Each trial report shows (decoded) the figures its summary.json has data for; the walk of
-    the simulated session has all five, its static the standing posture."""
+    the simulated session has all six, its static the standing posture."""
     for path in out.glob("*/*/report.html"):
         summary = json.loads((path.parent / "summary.json").read_text(encoding="utf-8"))
         shown = {i["plot"] for i in open_page(browser, path)["images"] if i["ok"]}
         assert expected_figures(summary) <= shown, (path, shown)
     walk = expected_figures(json.loads((out / "sim_normal/walk/summary.json").read_text()))
-    assert walk == {"timeline", "cycles", "grf", "residual", "muscles"}
+    assert walk == {"timeline", "cycles", "cycles_3d", "grf", "residual", "muscles"}
 
 
-def test_index_links_reach_every_trial_report(out, browser):
-    """index.html links each trial's report, and every local link it has exists."""
-    links = open_page(browser, out / "index.html")["links"]
-    local = {
-        Path(unquote(urlparse(link).path)).resolve() for link in links if link.startswith("file:")
-    }
+def test_each_session_report_has_its_figures(out, browser):
+    """Each session report shows, per subject, its cycle figure decoded and its gait profile
+    score table (a session of a simulated static and walk is one subject); its links reach the
+    trials' reports."""
+    for path in out.glob("*/session_report.html"):
+        seen = open_page(browser, path)
+        assert len(seen["subjects"]) == 1, path
+        for subject in seen["subjects"]:
+            assert subject["figures"] == ["session-cycles"], (path, subject)
+            assert subject["scores"] >= 1, (path, subject)
+        linked = set(local_targets(seen["links"]))
+        assert (path.parent / "walk" / "report.html").resolve() in linked
+        assert all(p.exists() for p in linked), path
+
+
+def test_index_links_reach_every_report(out, browser):
+    """index.html links each session report, then each trial's report (sessions first,
+    DESIGN §4), and every local link it has exists."""
+    local = local_targets(open_page(browser, out / "index.html")["links"])
+    sessions = {p.resolve() for p in out.glob("*/session_report.html")}
     reports = {p.resolve() for p in out.glob("*/*/report.html")}
-    assert reports <= local
+    assert sessions <= set(local) and reports <= set(local)
+    assert max(local.index(p) for p in sessions) < min(local.index(p) for p in reports)
     assert all(p.exists() for p in local)
