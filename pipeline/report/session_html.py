@@ -84,7 +84,7 @@ def session_figure(subject: SubjectSession) -> str:
                 if table is not None and table.size:
                     ax.plot(PERCENT, table.T, color=SIDE_HEX[side], lw=0.6, alpha=0.45)
                     values.append(table)
-            _style(ax, f"{title}: {SIDE_NAMES[side]}, every cycle", unit, None)
+            _style(ax, f"{title}: {SIDE_NAMES[side]}", unit, None)
         ax = row[2]
         band = _corridor(subject, variable)
         if band is not None:
