@@ -20,7 +20,7 @@ from matplotlib.figure import Figure
 from ..model import normative
 from ..model.trial import SIDES
 from ..stages.cycles import PERCENT
-from ..stages.gait_profile import GPS_MCID_DEG, SAGITTAL
+from ..stages.gait_profile import GPS_MCID_DEG
 from ..stages.session import SessionAnalysis, SubjectSession
 from ..stages.spatiotemporal import PARAMETERS
 from .colours import SIDE_HEX
@@ -41,29 +41,6 @@ SESSION_VARIABLES: dict[str, tuple[str, str]] = {
     "ankle_power_W_kg": ("ankle power (generation +)", "W/kg"),
 }
 PELVIS_SCALE = (-10.0, 30.0, 10.0)
-#: Variable → (quantity, Schwartz 2008 name, sign) of its corridor: the trial report's, and the
-#: pelvic tilt of the sagittal GPS.
-CORRIDORS: dict[str, tuple[str, str, float]] = {
-    **normative.CORRIDOR_VARIABLES,
-    **{v.variable: (v.quantity, v.reference, 1.0) for v in SAGITTAL if v.pelvis},
-}
-
-
-def _corridor(subject: SubjectSession, variable: str) -> normative.Corridor | None:
-    """The subject's normative band of ``variable`` (its source, at its speed class), or None
-    where there is none (no class to choose Schwartz's curves by, no such curve)."""
-    if variable not in CORRIDORS or (
-        subject.speed_class is None and subject.normative_source == "schwartz2008"
-    ):
-        return None
-    quantity, name, sign = CORRIDORS[variable]
-    try:
-        band = normative.reference_curve(
-            subject.normative_source, quantity, name, subject.speed_class or ""
-        )
-    except ValueError:
-        return None
-    return normative.Corridor(band.percent, sign * band.mean, band.sd)
 
 
 def session_figure(subject: SubjectSession) -> str:
@@ -86,7 +63,7 @@ def session_figure(subject: SubjectSession) -> str:
                     values.append(table)
             _style(ax, f"{title}: {SIDE_NAMES[side]}", unit, None)
         ax = row[2]
-        band = _corridor(subject, variable)
+        band = normative.corridor(variable, subject.speed_class, subject.normative_source)
         if band is not None:
             _band(ax, band.percent, band.mean - band.sd, band.mean + band.sd, CORRIDOR_COLOUR)
             ax.collections[-1].set_alpha(1.0)
