@@ -338,3 +338,6 @@ def test_simulated_session_scores_the_nine_variable_gps_beside_the_sagittal(tmp_
         assert set(record["gvs"]["nine-variable"][side]) == {v.variable for v in NINE_VARIABLES}
     page = (folder / "session_report.html").read_text(encoding="utf-8")
     assert "nine-variable" in page and "sagittal" in page
+    # each of the nine in clinical words beside its column name (Baker et al. 2009's names)
+    for words in ("pelvic obliquity", "pelvic rotation", "hip adduction", "foot progression"):
+        assert words in page

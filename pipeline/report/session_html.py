@@ -41,6 +41,19 @@ SESSION_VARIABLES: dict[str, tuple[str, str]] = {
     "ankle_power_W_kg": ("ankle power (generation +)", "W/kg"),
 }
 PELVIS_SCALE = (-10.0, 30.0, 10.0)
+#: The 3-D model's scored variables (cycles_3d.csv names) in the tables, with Plug-in Gait's
+#: signs (METHODS §17).
+TITLES_3D = {
+    "pelvis_angle_x_deg": "pelvic tilt (anterior +)",
+    "pelvis_angle_y_deg": "pelvic obliquity (up +)",
+    "pelvis_angle_z_deg": "pelvic rotation (internal +)",
+    "hip_angle_x_deg": "hip flexion",
+    "hip_angle_y_deg": "hip adduction",
+    "hip_angle_z_deg": "hip internal rotation",
+    "knee_angle_x_deg": "knee flexion",
+    "ankle_angle_x_deg": "ankle dorsiflexion",
+    "foot_progression_deg": "foot progression (internal +)",
+}
 
 
 def session_figure(subject: SubjectSession) -> str:
@@ -88,10 +101,13 @@ def session_figure(subject: SubjectSession) -> str:
 
 
 def _title(variable: str) -> str:
-    """A variable's name in the tables: its panel title, with the column name beside it."""
-    if variable not in SESSION_VARIABLES:
-        return variable
-    return f"{SESSION_VARIABLES[variable][0]} ({variable})"
+    """A variable's name in the tables: its panel title (or its 3-D model name), with the
+    column name beside it."""
+    if variable in SESSION_VARIABLES:
+        return f"{SESSION_VARIABLES[variable][0]} ({variable})"
+    if variable in TITLES_3D:
+        return f"{TITLES_3D[variable]} ({variable})"
+    return variable
 
 
 def _spatiotemporal_rows(subject: SubjectSession) -> list[dict[str, Any]]:
