@@ -223,6 +223,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "grf_estimate_hat_com": choice("upper_body", "hat", doc="HAT COM of the GRF estimate"),
     },
     "muscles": {
+        "enabled": boolean("run the static optimisation (off: the stage is skipped)"),
         "cost": choice("normalised_force_squared", "force_squared", doc="optimisation criterion"),
         "reserve_weight": number("", 0, doc="reserve-torque weight in mean muscle weights"),
         "reserve_onset_Nm": number("N·m", 0, inclusive=True, doc="reserves zero below this"),
@@ -419,8 +420,9 @@ class DynamicsSettings:
 
 @dataclass(frozen=True)
 class MusclesSettings:
-    """``[muscles]``: the static optimisation's criterion and reserve torques."""
+    """``[muscles]``: whether the static optimisation runs, its criterion and reserve torques."""
 
+    enabled: bool
     cost: str
     reserve_weight: float
     reserve_onset_Nm: float

@@ -493,3 +493,23 @@ def test_report_cycle_has_forces_on_nearly_every_frame(walks):
         assert all(known(c) < 0.95 for c in cycles[: chosen.index])
     assert passed_over >= 1
     assert forces.best_cycle([]) is None
+
+
+def test_the_muscle_stage_can_be_switched_off():
+    """Behaviour (issue 23 target 2): ``[muscles] enabled = false`` skips the static optimisation
+    as a stage that does not apply, so the trial stays ``ok`` and writes no muscles table, while
+    every stage before it runs as with the switch on (simulated walk, known to reach muscles)."""
+    import pipeline
+
+    walk = REPO / "sample_data" / "sim_normal" / "walk.c3d"
+    on = pipeline.process(walk)
+    off = pipeline.process(walk, config={"muscles": {"enabled": False}})
+    assert on.stages["muscles"]["status"] == "ok" and "muscles" in on.tables
+    assert off.stages["muscles"] == {
+        "status": "skipped",
+        "reason": "switched off in the configuration",
+        "applies": False,
+    }
+    assert off.status == "ok" and off.results.muscles is None
+    assert "muscles" not in off.tables
+    assert off.tables["dynamics"].equals(on.tables["dynamics"])

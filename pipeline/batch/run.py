@@ -249,7 +249,12 @@ def _kinematic_mass(trial: Trial, kinematics: Kinematics, settings: Settings) ->
 
 
 def _muscle_stage(results: StageResults, settings: Settings) -> None:
-    """Muscle forces by static optimisation from the joint moments (seed paper, METHODS §9)."""
+    """Muscle forces by static optimisation from the joint moments (seed paper, METHODS §9);
+    skipped as not applying when ``[muscles] enabled = false``."""
+    if not settings.muscles.enabled:
+        reason = "switched off in the configuration"
+        results.stages["muscles"] = {"status": "skipped", "reason": reason, "applies": False}
+        return
     from ..stages.muscles import muscle_forces
 
     kin, trial = results.kinematics, results.trial
