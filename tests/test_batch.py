@@ -341,3 +341,42 @@ def test_fork_server_preload_starts_no_thread() -> None:
         [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, env=env
     )
     assert run.stderr.strip().splitlines()[-1] == "1", run.stderr
+
+
+def test_a_sessions_static_is_ingested_and_calibrated_once(tmp_path, monkeypatch) -> None:
+    """Behaviour (issue 23 target 3), counted: the walks of one session processed one after
+    another (as a worker or ``process_session`` does) share one calibration of their static
+    trial, ingested for it once, and every walk is still calibrated on it; a changed static file is
+    calibrated again. Simulated sessions (sample_data), calls counted on the stage functions."""
+    import pipeline
+    from pipeline.stages import calibration, ingest
+
+    session = tmp_path / "sim"
+    session.mkdir()
+    walk = REPO / "sample_data" / "sim_normal" / "walk.c3d"
+    for k in range(3):
+        shutil.copy(walk, session / f"walk{k}.c3d")
+    shutil.copy(walk.with_name("walk_static.c3d"), session / "walk_static.c3d")
+    calls = {"calibrate": 0, "static ingestions": 0}
+
+    def counted_calibrate(*args, **kwargs):
+        calls["calibrate"] += 1
+        return real_calibrate(*args, **kwargs)
+
+    def counted_load(path, *args, **kwargs):
+        calls["static ingestions"] += bool(kwargs.get("is_static"))
+        return real_load(path, *args, **kwargs)
+
+    real_calibrate, real_load = calibration.calibrate, ingest.load_trial
+    monkeypatch.setattr(calibration, "calibrate", counted_calibrate)
+    monkeypatch.setattr(ingest, "load_trial", counted_load)
+    trials = pipeline.process_session(session).trials
+    assert len(trials) == 4
+    # one ingestion for the calibration, one as the session's static trial itself
+    assert calls == {"calibrate": 1, "static ingestions": 2}
+    for t in trials:
+        assert t.stages["calibration"] == {"status": "ok", "reason": "static trial walk_static.c3d"}
+
+    shutil.copy(REPO / "sample_data" / "sim_noisy" / "walk_static.c3d", session / "walk_static.c3d")
+    pipeline.process(session / "walk0.c3d")
+    assert calls == {"calibrate": 2, "static ingestions": 3}

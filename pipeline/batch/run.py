@@ -26,6 +26,7 @@ from .cache import StageCache, module_sources, source_digest, stage_key
 from .sessions import TrialJob
 
 if TYPE_CHECKING:
+    from ..model.centres import Calibration
     from ..stages.planar import Kinematics
     from ..stages.signal_stage import TrialSignals
 
@@ -55,9 +56,19 @@ def ingest_stage(job: TrialJob, settings: Settings, cache: StageCache) -> Trial:
     unchanged."""
     from ..stages.ingest import load_trial
 
+    return cache.get_or_compute(
+        "ingest",
+        _ingest_key(job, settings),
+        lambda: load_trial(job.path, settings, job.session_dir, is_static=job.is_static),
+    )
+
+
+def _ingest_key(job: TrialJob, settings: Settings) -> str:
+    """The ingestion's cache key: the trial's file, the files beside it it may read, the settings
+    ingestion reads and its code."""
     siblings = [p for p in job.path.parent.iterdir() if p.suffix.lower() in (".mot", ".vsk", ".mp")]
     toml = job.session_dir / "subject.toml"
-    key = stage_key(
+    return stage_key(
         "ingest",
         job.path,
         *sorted(siblings),
@@ -69,37 +80,66 @@ def ingest_stage(job: TrialJob, settings: Settings, cache: StageCache) -> Trial:
         [str(job.path), str(job.session_dir), job.is_static],
         _ingestion_code_digest(),
     )
-    return cache.get_or_compute(
-        "ingest",
-        key,
-        lambda: load_trial(job.path, settings, job.session_dir, is_static=job.is_static),
-    )
 
 
-def static_calibration(job: TrialJob, trial: Trial, settings: Settings, cache: StageCache):
-    """The session's static calibration and how it was obtained (None when it cannot be used)."""
-    from ..stages.calibration import calibrate
+#: The last static trial this process calibrated, by its key (:func:`_static_key`): the trials
+#: of a session, which a worker or a session's API call processes one after another, share one
+#: ingestion and one calibration of their static trial (issue 23 target 3), and only the last
+#: session's is kept.
+_last_static: dict[str, tuple[Trial | None, Calibration | None, str]] = {}
 
+
+def static_calibration(
+    job: TrialJob, trial: Trial, settings: Settings, cache: StageCache
+) -> tuple[Calibration | None, str]:
+    """The session's static calibration and how it was obtained (None when it cannot be used),
+    computed once per session and process (:data:`_last_static`)."""
     if job.static is None:
         return None, "no static trial in the session"
-    if job.is_static:
-        static = trial
-    else:
-        static_job = TrialJob(job.static, job.session_dir, job.static, True)
-        try:
-            static = ingest_stage(static_job, settings, cache)
-        except TrialError as err:
-            return None, f"static trial unusable: {err}"
+    static_job = TrialJob(job.static, job.session_dir, job.static, True)
+    key = _static_key(static_job, settings)
+    if key not in _last_static:
+        given = trial if job.is_static else None
+        _last_static.clear()
+        _last_static[key] = _calibrated_static(static_job, given, settings, cache)
+    static, calibration, how = _last_static[key]
+    if static is not None and not job.is_static:
         ours, theirs = trial.subject.get("name"), static.subject.get("name")
         if ours and theirs and ours.value != theirs.value:
             return None, (
                 f"static trial {job.static.name} is of subject {theirs.value!r}, not {ours.value!r}"
             )
+    return calibration, how
+
+
+def _static_key(static_job: TrialJob, settings: Settings) -> str:
+    """What a static calibration depends on: the static's ingestion and the calibration's
+    settings (the code is the process's own)."""
+    return stage_key(
+        "calibration",
+        _ingest_key(static_job, settings),
+        asdict(settings.joints),
+        settings.dynamics.gravity_m_s2,
+    )
+
+
+def _calibrated_static(
+    static_job: TrialJob, static: Trial | None, settings: Settings, cache: StageCache
+) -> tuple[Trial | None, Calibration | None, str]:
+    """The static trial (ingested unless given), its calibration and how it was obtained; the
+    trial None when it cannot be ingested, the calibration None when it fails."""
+    from ..stages.calibration import calibrate
+
+    if static is None:
+        try:
+            static = ingest_stage(static_job, settings, cache)
+        except TrialError as err:
+            return None, None, f"static trial unusable: {err}"
     try:
         calibration = calibrate(static, settings.joints, settings.dynamics.gravity_m_s2)
-        return calibration, f"static trial {job.static.name}"
+        return static, calibration, f"static trial {static_job.path.name}"
     except TrialError as err:
-        return None, f"static calibration failed: {err.cause}"
+        return static, None, f"static calibration failed: {err.cause}"
 
 
 def run_stages(
