@@ -374,9 +374,11 @@ def startup_lines(trial: Path, repeats: int) -> list[str]:
     ]
 
 
-def batch_lines(source: Path, counts: list[int], n_jobs: int) -> list[str]:
+def batch_lines(source: Path, counts: list[int], n_jobs: int) -> tuple[list[str], float]:
     """Throughput of batches of copies of one simulated 10-s trial, cold stage cache: CSV only,
-    every output but the video, and every output (the default ``[report] outputs``)."""
+    every output but the video, and every output (the default ``[report] outputs``); also the
+    seconds per trial per core of the largest batch with every output (issue 23 target 3: its
+    workers warm, their start spread over the most trials)."""
     lines = [
         "| trials | jobs | outputs | wall (s) | s per trial per core | peak RSS batch process "
         "(MiB) | peak RSS largest worker (MiB) | exit |",
@@ -403,7 +405,8 @@ def batch_lines(source: Path, counts: list[int], n_jobs: int) -> list[str]:
                 f"| {n} | {n_jobs} | {outputs} | {wall:.1f} | {wall * n_jobs / n:.2f} | "
                 f"{parent:.0f} | {worker:.0f} | {returncode} |"
             )
-    return lines
+            per_trial = wall * n_jobs / n
+    return lines, per_trial
 
 
 def _run_watching_memory(command: list[str]) -> tuple[int, float, float]:
@@ -422,6 +425,202 @@ def _run_watching_memory(command: list[str]) -> tuple[int, float, float]:
             pass
         time.sleep(0.1)
     return process.returncode, parent, worker
+
+
+# ---------------------------------------------------------------------------------------------
+# The targets of issue 23, side by side in this run
+# ---------------------------------------------------------------------------------------------
+
+
+def _verdict(ratio: float, target: float) -> str:
+    return "holds" if ratio <= target else "misses"
+
+
+def _opensim_trial() -> Path:
+    """OpenSim's subject01 walk with its static, in a session folder of its own with the
+    subject's mass and height from OpenSim's scale setup (72.6 kg, 1.803 m), as the tests take
+    them."""
+    folder = WORK / "opensim" / "subject01"
+    if not folder.exists():
+        shutil.copytree(SHARED / "opensim_gait2354", folder)
+        (folder / "subject.toml").write_text("mass_kg = 72.6\nheight_m = 1.803\n")
+    return folder / "subject01_walk1.trc"
+
+
+def _process_cpu_s(path: Path, repeats: int, config: dict | None = None) -> float:
+    """Median CPU time (s) of ``pipeline.process`` of ``path`` through every stage to its tables,
+    the session's static ingested and calibrated every time (the once-per-session memory of
+    :data:`pipeline.batch.run.LAST_STATIC` emptied before each run)."""
+    import pipeline
+    from pipeline.batch.run import LAST_STATIC
+
+    def once() -> None:
+        LAST_STATIC.clear()
+        assert pipeline.process(path, config=config).tables
+
+    return _median_s(once, repeats)
+
+
+def opensim_ik_id_s(repeats: int) -> tuple[float, float]:
+    """Median CPU and wall time (s) of OpenSim 4.6's planar IK + ID (``bench/opensim_ik_id.py``,
+    model loading included, import excluded), each run in a process of its own."""
+    import json
+
+    runs = []
+    for _ in range(repeats):
+        done = subprocess.run(
+            [sys.executable, "-m", "bench.opensim_ik_id"],
+            capture_output=True,
+            text=True,
+            check=True,
+            cwd=REPO,
+        )
+        runs.append(json.loads(done.stdout.strip().splitlines()[-1]))
+    return (
+        statistics.median(r["cpu_s"] for r in runs),
+        statistics.median(r["wall_s"] for r in runs),
+    )
+
+
+def _bare_read_s(path: Path, repeats: int) -> float:
+    """Median CPU time (s) of ezc3d's read of the whole file: points and analogs, no plate
+    extraction."""
+    import ezc3d
+
+    return _median_s(lambda: ezc3d.c3d(str(path), extract_forceplat_data=False), repeats)
+
+
+def target_lines(repeats: int, simulated: list[tuple[int, Path]]) -> list[str]:
+    """The rows of issue 23's targets, each with its target and whether it holds."""
+    import pipeline
+    from pipeline.batch.run import LAST_STATIC
+
+    rows = ["| target | measured | target | verdict |", "|---|---|---|---|"]
+    try:
+        trial = _opensim_trial()
+        ours = _process_cpu_s(trial, repeats)
+        osim_cpu, osim_wall = opensim_ik_id_s(max(3, repeats // 2))
+        rows.append(
+            f"| 1. `pipeline.process` of OpenSim's subject01 walk, every stage to its tables, "
+            f"static included ÷ OpenSim 4.6 gait10dof18musc IK + ID | {1e3 * ours:.0f} ms ÷ "
+            f"{1e3 * osim_cpu:.0f} ms CPU ({1e3 * osim_wall:.0f} ms wall) = {ours / osim_cpu:.2f}"
+            f" | ≤ 0.1 | {_verdict(ours / osim_cpu, 0.1)} |"
+        )
+    except (subprocess.CalledProcessError, ImportError) as err:
+        rows.append(f"| 1. OpenSim IK + ID | not measured: {err} | ≤ 0.1 | |")
+
+    off = {"muscles": {"enabled": False}}
+    per_frame = []
+    for seconds, folder in simulated:
+        path = folder / "walk.c3d"
+        n = max(1, repeats // (1 + seconds // 60))
+        frames = _frames(path)
+        ours = _process_cpu_s(path, n, off)
+        per_frame.append((seconds, frames, ours))
+        if seconds != simulated[-1][0]:
+            continue
+        bare = _bare_read_s(path, n)
+        rows.append(
+            f"| 2. {seconds}-s simulated walk, `pipeline.process` with `[muscles] enabled = "
+            f"false` ÷ bare ezc3d read | {ours:.2f} s ÷ {bare:.2f} s CPU = {ours / bare:.2f} | "
+            f"≤ 1.5 | {_verdict(ours / bare, 1.5)} |"
+        )
+        with_muscles = _process_cpu_s(path, n)
+        rows.append(
+            f"| 2. the muscle stage of that walk (process with it − without) | "
+            f"{with_muscles - ours:.2f} s CPU | (own row) | |"
+        )
+        LAST_STATIC.clear()
+        tracemalloc.start()
+        assert pipeline.process(path, config=off).tables
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+        size = path.stat().st_size
+        rows.append(
+            f"| 2. peak traced memory of that process ÷ the file | {peak / 2**20:.0f} MiB ÷ "
+            f"{size / 2**20:.0f} MiB = {peak / size:.1f} | ≤ 3 | {_verdict(peak / size, 3)} |"
+        )
+    if len(per_frame) >= 2:
+        us = [1e6 * t / f for _, f, t in per_frame]
+        cells = ", ".join(f"{s} s: {u:.0f} µs" for (s, _, _), u in zip(per_frame, us, strict=True))
+        spread = us[-1] / us[0]
+        rows.append(
+            f"| 2. CPU per frame (static included) | {cells}; longest ÷ shortest {spread:.2f} | "
+            "linear (per-frame time flat or falling) | "
+            f"{'holds' if spread <= 1.1 else 'misses'} |"
+        )
+    return rows
+
+
+def _frames(path: Path) -> int:
+    import ezc3d
+
+    return ezc3d.c3d(str(path), ignore_data=True)["header"]["points"]["last_frame"] + 1
+
+
+def batch_target_rows(folder: Path) -> list[str]:
+    """Target 3's rows: the static calibrations a session's walks made, the default ``--jobs``
+    against ``--jobs 1`` on a one-session run (wall time, median of three, side by side)."""
+    import pipeline
+    from pipeline.stages import calibration
+
+    session = WORK / "static_once" / "sim"
+    if not session.exists():
+        session.mkdir(parents=True)
+        shutil.copy(folder / "walk_static.c3d", session / "walk_static.c3d")
+        for k in range(5):
+            shutil.copy(folder / "walk.c3d", session / f"walk{k}.c3d")
+    calls = []
+    real = calibration.calibrate
+
+    def counted(*args, **kwargs):
+        calls.append(1)
+        return real(*args, **kwargs)
+
+    calibration.calibrate = counted
+    try:
+        processed = pipeline.process_session(session)
+    finally:
+        calibration.calibrate = real
+    rows = [
+        f"| 3. static calibrations of a session of {len(processed.trials)} trials "
+        f"(`process_session`; a batch worker does the same) | {len(calls)} | 1 | "
+        f"{'holds' if len(calls) == 1 else 'misses'} |"
+    ]
+    out = WORK / "jobs_out"
+    walls: dict[str, list[float]] = {"default": [], "1": []}
+    for _ in range(3):
+        for jobs in walls:
+            shutil.rmtree(out, ignore_errors=True)
+            command = [*GAIT, "run", str(folder), "--out", str(out), "--no-cache"]
+            start = time.perf_counter()
+            extra = [] if jobs == "default" else ["--jobs", jobs]
+            subprocess.run([*command, *extra], check=False, capture_output=True)
+            walls[jobs].append(time.perf_counter() - start)
+    ratio = statistics.median(walls["default"]) / statistics.median(walls["1"])
+    rows.append(
+        f"| 3. one-session run (`gait run {folder.name}`, every output), default `--jobs` "
+        f"({os.cpu_count()}) ÷ `--jobs 1`, wall | {statistics.median(walls['default']):.2f} s "
+        f"÷ {statistics.median(walls['1']):.2f} s = {ratio:.2f} | ≤ 1.05 | "
+        f"{_verdict(ratio, 1.05)} |"
+    )
+    return rows
+
+
+def whole_process_rows() -> list[str]:
+    """Target 4 (no target): a one-trial CSV-only ``gait run`` of OpenSim's subject01 walk as a
+    whole process beside OpenSim's IK + ID as a whole process (its import included)."""
+    out = WORK / "whole_out"
+    ours_wall, ours_cpu = _process_s(
+        [*GAIT, "run", str(_opensim_trial()), "--out", str(out), "--outputs", "csv", "--no-cache"],
+        3,
+    )
+    osim_wall, osim_cpu = _process_s([sys.executable, "-m", "bench.opensim_ik_id"], 3)
+    return [
+        f"| 4. whole process: `gait run` of the subject01 walk, CSV only ÷ OpenSim's IK + ID "
+        f"script | {ours_cpu:.2f} s ÷ {osim_cpu:.2f} s CPU ({ours_wall:.2f} s ÷ {osim_wall:.2f}"
+        f" s wall) = {ours_cpu / osim_cpu:.2f} | (none) | |"
+    ]
 
 
 def _real_report_trials() -> list[tuple[str, Path]]:
@@ -447,7 +646,24 @@ def main() -> None:
     ten_s = simulated[0][1] / "walk.c3d"
     load_before = os.getloadavg()[0]
     reference_before = machine_reference_ms()
+    batches, per_trial = batch_lines(ten_s, args.batch, args.jobs)
+    targets = [
+        *target_lines(args.repeats, simulated),
+        f"| 3. warm batch, every output, {max(args.batch)} copies of the 10-s trial, {args.jobs} "
+        f"jobs: wall × jobs ÷ trials | {per_trial:.2f} s per trial per core | ≤ 0.5 | "
+        f"{_verdict(per_trial, 0.5)} |",
+        *batch_target_rows(ten_s.parent),
+        *whole_process_rows(),
+    ]
     sections = [
+        "## Issue 23 targets, side by side in this run",
+        "",
+        "CPU times unless marked wall; every pair measured in this run, so their ratio holds "
+        "when the machine's speed (above) moves. The batch rows are wall times of whole "
+        "processes, which other work on the machine lengthens.",
+        "",
+        *targets,
+        "",
         "## Stage times in process (median CPU ms), bare ezc3d read beside, peak memory",
         "",
         "CPU times (this process, one math thread as in a batch worker), with the stage cache "
@@ -473,7 +689,7 @@ def main() -> None:
         "whole process with a cold stage cache (so every trial is computed). Memory is flat in "
         "batch size when the peaks of the larger batch match the smaller's.",
         "",
-        *batch_lines(ten_s, args.batch, args.jobs),
+        *batches,
         "",
         "## Ingestion per shared file (median of runs, ms)",
         "",

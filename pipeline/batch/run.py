@@ -86,23 +86,23 @@ def _ingest_key(job: TrialJob, settings: Settings) -> str:
 #: of a session, which a worker or a session's API call processes one after another, share one
 #: ingestion and one calibration of their static trial (issue 23 target 3), and only the last
 #: session's is kept.
-_last_static: dict[str, tuple[Trial | None, Calibration | None, str]] = {}
+LAST_STATIC: dict[str, tuple[Trial | None, Calibration | None, str]] = {}
 
 
 def static_calibration(
     job: TrialJob, trial: Trial, settings: Settings, cache: StageCache
 ) -> tuple[Calibration | None, str]:
     """The session's static calibration and how it was obtained (None when it cannot be used),
-    computed once per session and process (:data:`_last_static`)."""
+    computed once per session and process (:data:`LAST_STATIC`)."""
     if job.static is None:
         return None, "no static trial in the session"
     static_job = TrialJob(job.static, job.session_dir, job.static, True)
     key = _static_key(static_job, settings)
-    if key not in _last_static:
+    if key not in LAST_STATIC:
         given = trial if job.is_static else None
-        _last_static.clear()
-        _last_static[key] = _calibrated_static(static_job, given, settings, cache)
-    static, calibration, how = _last_static[key]
+        LAST_STATIC.clear()
+        LAST_STATIC[key] = _calibrated_static(static_job, given, settings, cache)
+    static, calibration, how = LAST_STATIC[key]
     if static is not None and not job.is_static:
         ours, theirs = trial.subject.get("name"), static.subject.get("name")
         if ours and theirs and ours.value != theirs.value:

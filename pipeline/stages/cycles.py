@@ -70,16 +70,27 @@ def time_normalise(time_s: np.ndarray, values: np.ndarray, cycle: Cycle) -> np.n
 
     A point whose neighbouring samples include a NaN is NaN: a gap is never bridged.
     """
-    t = cycle.start_s + PERCENT / 100.0 * cycle.duration_s
+    return _interpolated(np.asarray(values, dtype=float), *_cycle_samples(time_s, [cycle]))[0]
+
+
+def _cycle_samples(time_s: np.ndarray, cycles: Sequence[Cycle]) -> tuple[np.ndarray, np.ndarray]:
+    """For the 0…100 % points of each cycle (n_cycles, 101): the sample before each point and
+    its weight towards the next sample (linear interpolation)."""
+    start = np.array([c.start_s for c in cycles], dtype=float)[:, None]
+    duration = np.array([c.duration_s for c in cycles], dtype=float)[:, None]
+    t = start + PERCENT / 100.0 * duration
     time_s = np.asarray(time_s, dtype=float)
-    values = np.asarray(values, dtype=float)
     k = np.clip(np.searchsorted(time_s, t, side="right") - 1, 0, len(time_s) - 2)
     weight = (t - time_s[k]) / (time_s[k + 1] - time_s[k])
+    return k, weight
+
+
+def _interpolated(values: np.ndarray, k: np.ndarray, weight: np.ndarray) -> np.ndarray:
+    """``values`` between samples ``k`` and ``k + 1`` at ``weight``; a point exactly on a
+    finite sample keeps it, whatever its neighbour holds."""
     below, above = values[k], values[k + 1]
     out = below + weight * (above - below)
-    # A sample that falls exactly on a finite sample keeps it, whatever its neighbour holds.
-    out = np.where(weight == 0.0, below, out)
-    return out
+    return np.where(weight == 0.0, below, out)
 
 
 def normalised_cycles(
@@ -87,20 +98,24 @@ def normalised_cycles(
     curves: Mapping[str, Mapping[str, np.ndarray]],
     cycles: Mapping[str, Sequence[Cycle]],
 ) -> dict[str, dict[str, np.ndarray]]:
-    """Per side and variable, an (n_cycles, 101) array of the time-normalised curves.
+    """Per side and variable, an (n_cycles, 101) array of the time-normalised curves
+    (:func:`time_normalise` of every cycle, the sample positions found once per side).
 
     ``curves[side][variable]`` is a (T,) signal on ``time_s``; sides without cycles give
     (0, 101) arrays.
     """
-    return {
-        side: {
-            name: np.array(
-                [time_normalise(time_s, x, c) for c in cycles.get(side, ())], dtype=float
-            ).reshape(-1, PERCENT.size)
+    out: dict[str, dict[str, np.ndarray]] = {}
+    for side in curves:
+        found = list(cycles.get(side, ()))
+        if not found:
+            out[side] = {name: np.zeros((0, PERCENT.size)) for name in curves[side]}
+            continue
+        k, weight = _cycle_samples(time_s, found)
+        out[side] = {
+            name: _interpolated(np.asarray(x, dtype=float), k, weight)
             for name, x in curves[side].items()
         }
-        for side in curves
-    }
+    return out
 
 
 def long_table(normalised: Mapping[str, Mapping[str, np.ndarray]]) -> dict[str, np.ndarray]:

@@ -250,7 +250,9 @@ def _plate(
     bad = [int(ch) for ch in channels if not 1 <= ch <= n_analog]
     if bad:
         raise _BrokenPlate(f"channel {bad[0]} does not exist (the file has {n_analog})")
-    values = c3d.analogs[:, channels - 1]  # a copy: scaled in place below
+    # a copy (scaled in place below), gathered channel by channel: the analogs are a view of the
+    # reader's (channels, samples) block, where gathering a row's channels strides the memory
+    values = np.ascontiguousarray(c3d.analogs.T[channels - 1].T)
     if plate_type == 4:  # the matrix maps the channels to loads in the channels' stated units
         values = values @ _cal_matrix(fp, index, notes).T
     units = [c3d.analog_units[ch - 1] for ch in channels]

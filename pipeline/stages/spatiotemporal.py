@@ -130,6 +130,8 @@ def spatiotemporal(
     Returns ``{"units": …, "r": {"cycles": [...], "mean": {param: {mean, sd, n}}}, "l": …}``.
     """
     cycles = gait_cycles(events, time_s)
+    # contiguous once: np.interp copies a strided column at every call
+    heel_x = {side: np.ascontiguousarray(x, dtype=float) for side, x in heel_x.items()}
     out: dict[str, Any] = {"units": dict(PARAMETERS)}
     for side in SIDES:
         rows = [cycle_parameters(c, events, time_s, heel_x) for c in cycles[side]]
