@@ -56,11 +56,12 @@ def ingest_stage(job: TrialJob, settings: Settings, cache: StageCache) -> Trial:
     unchanged."""
     from ..stages.ingest import load_trial
 
-    return cache.get_or_compute(
-        "ingest",
-        _ingest_key(job, settings),
-        lambda: load_trial(job.path, settings, job.session_dir, is_static=job.is_static),
-    )
+    def load() -> Trial:
+        return load_trial(job.path, settings, job.session_dir, is_static=job.is_static)
+
+    if cache.root is None:  # no cache, no key: hashing the file would be a pass over it for nothing
+        return load()
+    return cache.get_or_compute("ingest", _ingest_key(job, settings), load)
 
 
 def _ingest_key(job: TrialJob, settings: Settings) -> str:

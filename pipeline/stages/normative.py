@@ -40,12 +40,12 @@ def normative_peaks(
     cycle, the band mean ± ``n_sd`` SD and ``flagged`` when outside it (flag, do not reject:
     sources disagree strongly on late-stance hip and knee moments).
     """
-    t = dynamics.time_s
+    t = dynamics.time_s  # the frame times, increasing
     rows = []
     for side in SIDES:
         strikes = sorted(e.time_s for e in events if e.side == side and e.kind == "foot_strike")
         for cycle, (start, end) in enumerate(itertools.pairwise(strikes)):
-            inside = (t >= start) & (t < end)
+            inside = slice(*np.searchsorted(t, [start, end]))  # start <= t < end
             percent = 100.0 * (t[inside] - start) / (end - start)
             for name, (column, (lo, hi), sign, mean, sd) in NORMATIVE_PEAKS.items():
                 values = getattr(dynamics, f"{side}_{column}")[inside] / dynamics.body_mass_kg

@@ -67,17 +67,26 @@ def _difference(a: float | None, b: float | None) -> float | None:
     return None if a is None or b is None else a - b
 
 
+def _event_times(events: Sequence[GaitEvent]) -> dict[tuple[str, str], list[float]]:
+    """The sorted times of each side's foot strikes and foot offs, by (side, kind)."""
+    return {
+        (side, kind): sorted(e.time_s for e in events if e.side == side and e.kind == kind)
+        for side in SIDES
+        for kind in ("foot_strike", "foot_off")
+    }
+
+
 def cycle_parameters(
     cycle: Cycle,
-    events: Sequence[GaitEvent],
+    event_times: Mapping[tuple[str, str], list[float]],
     time_s: np.ndarray,
     heel_x: Mapping[str, np.ndarray],
 ) -> dict[str, float | None]:
-    """The parameters of METHODS §11 for one cycle (see the module docstring)."""
+    """The parameters of METHODS §11 for one cycle (see the module docstring);
+    ``event_times`` as :func:`_event_times` gives them."""
     side = cycle.side
     contra = "l" if side == "r" else "r"
-    strikes = sorted(e.time_s for e in events if e.side == contra and e.kind == "foot_strike")
-    offs = sorted(e.time_s for e in events if e.side == contra and e.kind == "foot_off")
+    strikes, offs = event_times[contra, "foot_strike"], event_times[contra, "foot_off"]
     stride = cycle.duration_s
     ic, fo = cycle.start_s, cycle.foot_off_s
     contra_ic = _first_between(strikes, ic, cycle.end_s)
@@ -132,9 +141,10 @@ def spatiotemporal(
     cycles = gait_cycles(events, time_s)
     # contiguous once: np.interp copies a strided column at every call
     heel_x = {side: np.ascontiguousarray(x, dtype=float) for side, x in heel_x.items()}
+    event_times = _event_times(events)
     out: dict[str, Any] = {"units": dict(PARAMETERS)}
     for side in SIDES:
-        rows = [cycle_parameters(c, events, time_s, heel_x) for c in cycles[side]]
+        rows = [cycle_parameters(c, event_times, time_s, heel_x) for c in cycles[side]]
         out[side] = {
             "cycles": [
                 {"start_s": c.start_s, "end_s": c.end_s, **row}
