@@ -553,9 +553,9 @@ def target_lines(repeats: int, simulated: list[tuple[int, Path]]) -> list[str]:
 
 
 def _frames(path: Path) -> int:
-    import ezc3d
+    from pipeline.io.c3d import read_c3d
 
-    return ezc3d.c3d(str(path), ignore_data=True)["header"]["points"]["last_frame"] + 1
+    return read_c3d(path).points.shape[0]
 
 
 def batch_target_rows(folder: Path) -> list[str]:

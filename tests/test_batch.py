@@ -16,6 +16,7 @@ from pathlib import Path
 import pytest
 from conftest import REPO, shared_path
 
+from pipeline.batch import workers
 from pipeline.batch.batch import run_batch, source_digest
 from pipeline.batch.run import TrialResult
 from pipeline.batch.sessions import TrialJob, discover
@@ -380,3 +381,27 @@ def test_a_sessions_static_is_ingested_and_calibrated_once(tmp_path, monkeypatch
     shutil.copy(REPO / "sample_data" / "sim_noisy" / "walk_static.c3d", session / "walk_static.c3d")
     pipeline.process(session / "walk0.c3d")
     assert calls == {"calibrate": 2, "static ingestions": 3}
+
+
+def test_a_small_batch_starts_no_worker_it_cannot_use(tmp_path, monkeypatch) -> None:
+    """Behaviour (issue 23 target 3): a one-session batch of two trials under many ``--jobs``
+    starts two workers, not one per job (each worker's start is paid for nothing); counted by
+    the processes that ran the trials."""
+    session = tmp_path / "s1"
+    session.mkdir()
+    jobs = {i: TrialJob(session / f"ok{i}.c3d", session, None, False) for i in range(2)}
+    settings = (tmp_path / "out", {}, [], False, False)
+    results: dict[int, TrialResult] = {}
+    started: list[int] = []
+    real_worker = workers._Worker
+
+    def counted(*args, **kwargs):
+        worker = real_worker(*args, **kwargs)
+        started.append(worker.process.pid)
+        return worker
+
+    monkeypatch.setattr(workers, "_Worker", counted)
+    run_local(jobs, tmp_path / "out", settings, 8, 30.0, results.__setitem__, misbehaving_task)
+    assert [r.status for r in results.values()] == ["ok", "ok"]
+    assert len(started) == 2
+    assert {r.key_results["pid"] for r in results.values()} <= set(started)
