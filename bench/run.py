@@ -2,11 +2,11 @@
 
 The first table holds issue 23's targets, each measured beside its reference in the same run
 (OpenSim 4.6's planar IK + ID through ``bench/opensim_ik_id.py``, the bare ezc3d read, ``--jobs
-1``) with the target and whether it holds. Every figure is a measurement on this machine, written to ``bench/results.md``; none is asserted
-in a test. Times are medians of several runs after one warm-up (in-process figures) or of a few
-whole processes. Simulated trials come from :mod:`pipeline.simulation` (100 Hz markers, plates at
-1 kHz; 4 plates) and are made once into ``out/bench/`` (the simulation, not the pipeline, takes
-most of the first ``make bench``).
+1``) with the target and whether it holds. Every figure is a measurement on this machine,
+written to ``bench/results.md``; none is asserted in a test. Times are medians of several runs
+after one warm-up (in-process figures) or of a few whole processes. Simulated trials come from
+:mod:`pipeline.simulation` (100 Hz markers, plates at 1 kHz; 4 plates) and are made once into
+``out/bench/`` (the simulation, not the pipeline, takes most of the first ``make bench``).
 """
 
 from __future__ import annotations
