@@ -250,9 +250,7 @@ def _plate(
     bad = [int(ch) for ch in channels if not 1 <= ch <= n_analog]
     if bad:
         raise _BrokenPlate(f"channel {bad[0]} does not exist (the file has {n_analog})")
-    # a copy (scaled in place below), gathered channel by channel: the analogs are a view of the
-    # reader's (channels, samples) block, where gathering a row's channels strides the memory
-    values = np.ascontiguousarray(c3d.analogs.T[channels - 1].T)
+    values = c3d.analogs[:, channels - 1]  # a copy: scaled in place below
     if plate_type == 4:  # the matrix maps the channels to loads in the channels' stated units
         values = values @ _cal_matrix(fp, index, notes).T
     units = [c3d.analog_units[ch - 1] for ch in channels]
