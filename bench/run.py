@@ -379,8 +379,8 @@ def startup_lines(trial: Path, repeats: int) -> list[str]:
 def batch_lines(source: Path, counts: list[int], n_jobs: int) -> tuple[list[str], float]:
     """Throughput of batches of copies of one simulated 10-s trial, cold stage cache: CSV only,
     every output but the video, and every output (the default ``[report] outputs``); also the
-    seconds per trial per core of the largest batch with every output (issue 23 target 3: its
-    workers warm, their start spread over the most trials)."""
+    seconds per trial per core of the last batch with every output (issue 23 target 3: with the
+    default sizes the largest, its workers' start spread over the most trials)."""
     lines = [
         "| trials | jobs | outputs | wall (s) | s per trial per core | peak RSS batch process "
         "(MiB) | peak RSS largest worker (MiB) | exit |",
@@ -389,6 +389,7 @@ def batch_lines(source: Path, counts: list[int], n_jobs: int) -> tuple[list[str]
     from pipeline.config import load_config
 
     every = load_config()["report"]["outputs"]
+    per_trial = math.nan
     for n in counts:
         session = WORK / f"batch_{n}" / "sim"
         if not session.exists():
@@ -651,7 +652,7 @@ def main() -> None:
     batches, per_trial = batch_lines(ten_s, args.batch, args.jobs)
     targets = [
         *target_lines(args.repeats, simulated),
-        f"| 3. warm batch, every output, {max(args.batch)} copies of the 10-s trial, {args.jobs} "
+        f"| 3. warm batch, every output, {args.batch[-1]} copies of the 10-s trial, {args.jobs} "
         f"jobs: wall × jobs ÷ trials | {per_trial:.2f} s per trial per core | ≤ 0.5 | "
         f"{_verdict(per_trial, 0.5)} |",
         *batch_target_rows(ten_s.parent),
