@@ -16,6 +16,7 @@ from pathlib import Path
 import pytest
 from conftest import REPO, shared_path
 
+from pipeline.batch import workers
 from pipeline.batch.batch import run_batch, source_digest
 from pipeline.batch.run import TrialResult
 from pipeline.batch.sessions import TrialJob, discover
@@ -341,3 +342,66 @@ def test_fork_server_preload_starts_no_thread() -> None:
         [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, env=env
     )
     assert run.stderr.strip().splitlines()[-1] == "1", run.stderr
+
+
+def test_a_sessions_static_is_ingested_and_calibrated_once(tmp_path, monkeypatch) -> None:
+    """Behaviour (issue 23 target 3), counted: the walks of one session processed one after
+    another (as a worker or ``process_session`` does) share one calibration of their static
+    trial, ingested for it once, and every walk is still calibrated on it; a changed static file is
+    calibrated again. Simulated sessions (sample_data), calls counted on the stage functions."""
+    import pipeline
+    from pipeline.stages import calibration, ingest
+
+    session = tmp_path / "sim"
+    session.mkdir()
+    walk = REPO / "sample_data" / "sim_normal" / "walk.c3d"
+    for k in range(3):
+        shutil.copy(walk, session / f"walk{k}.c3d")
+    shutil.copy(walk.with_name("walk_static.c3d"), session / "walk_static.c3d")
+    calls = {"calibrate": 0, "static ingestions": 0}
+
+    def counted_calibrate(*args, **kwargs):
+        calls["calibrate"] += 1
+        return real_calibrate(*args, **kwargs)
+
+    def counted_load(path, *args, **kwargs):
+        calls["static ingestions"] += bool(kwargs.get("is_static"))
+        return real_load(path, *args, **kwargs)
+
+    real_calibrate, real_load = calibration.calibrate, ingest.load_trial
+    monkeypatch.setattr(calibration, "calibrate", counted_calibrate)
+    monkeypatch.setattr(ingest, "load_trial", counted_load)
+    trials = pipeline.process_session(session).trials
+    assert len(trials) == 4
+    # one ingestion for the calibration, one as the session's static trial itself
+    assert calls == {"calibrate": 1, "static ingestions": 2}
+    for t in trials:
+        assert t.stages["calibration"] == {"status": "ok", "reason": "static trial walk_static.c3d"}
+
+    shutil.copy(REPO / "sample_data" / "sim_noisy" / "walk_static.c3d", session / "walk_static.c3d")
+    pipeline.process(session / "walk0.c3d")
+    assert calls == {"calibrate": 2, "static ingestions": 3}
+
+
+def test_a_small_batch_starts_no_worker_it_cannot_use(tmp_path, monkeypatch) -> None:
+    """Behaviour (issue 23 target 3): a one-session batch of two trials under many ``--jobs``
+    starts two workers, not one per job (each worker's start is paid for nothing); counted by
+    the processes that ran the trials."""
+    session = tmp_path / "s1"
+    session.mkdir()
+    jobs = {i: TrialJob(session / f"ok{i}.c3d", session, None, False) for i in range(2)}
+    settings = (tmp_path / "out", {}, [], False, False)
+    results: dict[int, TrialResult] = {}
+    started: list[int] = []
+    real_worker = workers._Worker
+
+    def counted(*args, **kwargs):
+        worker = real_worker(*args, **kwargs)
+        started.append(worker.process.pid)
+        return worker
+
+    monkeypatch.setattr(workers, "_Worker", counted)
+    run_local(jobs, tmp_path / "out", settings, 8, 30.0, results.__setitem__, misbehaving_task)
+    assert [r.status for r in results.values()] == ["ok", "ok"]
+    assert len(started) == 2
+    assert {r.key_results["pid"] for r in results.values()} <= set(started)
