@@ -17,19 +17,28 @@ from __future__ import annotations
 
 import dataclasses
 import os
-import shutil
-import tempfile
-from collections.abc import Iterator, Mapping, Sequence
-from contextlib import contextmanager
+import tomllib
+from collections.abc import Mapping, Sequence
 from functools import cached_property
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from .batch.cache import StageCache
-from .batch.run import StageResults, TrialResult, run_stages
+from .batch.run import (
+    StageResults,
+    TrialResult,
+    folder_written_whole,
+    output_failure,
+    run_stages,
+    write_failure_cause,
+)
 from .batch.sessions import TRIAL_SUFFIXES, TrialJob, discover, session_trials
-from .config import OUTPUTS, Settings, _toml, load_config
+from .config import OUTPUTS, Settings, load_config
 from .errors import ConfigError, TrialError
+from .model.subject import GivenSubject
+
+#: The source ``summary.json`` records for subject values given to :func:`process` as a mapping.
+GIVEN_TO_PROCESS = "given to pipeline.process"
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -141,8 +150,9 @@ class ProcessedTrial:
         """Write the trial's files into ``out_dir/<session>/<trial>/``, as ``gait run --out
         out_dir`` does.
 
-        The folder is created if need be; files of the same names in it are replaced, others
-        are left as they are.
+        The files are written into a hidden temporary folder beside the trial's folder, which
+        then replaces the trial's folder whole by a rename, as ``gait run`` does (DESIGN §6): the
+        folder holds exactly what this call wrote, and an error midway leaves it as it was.
 
         Parameters
         ----------
@@ -161,9 +171,10 @@ class ProcessedTrial:
         Raises
         ------
         ConfigError
-            An unknown output name, or a folder that cannot be created.
+            An unknown output name, or an output folder that cannot be created or written.
         TrialError
-            The trial failed: there is nothing to write.
+            The trial failed (there is nothing to write), or a writer failed: one line naming
+            the trial and the cause, as ``gait run`` records it in ``summary.csv``.
 
         Examples
         --------
@@ -179,12 +190,16 @@ class ProcessedTrial:
         if self._outputs is None:
             raise TrialError(self.path.name, self.cause)
         names = _output_names(self._config["report"]["outputs"] if outputs is None else outputs)
-        folder = Path(out_dir) / self.session / self.trial
+        out = Path(out_dir)
+        folder = out / self.session / self.trial
         try:
-            folder.mkdir(parents=True, exist_ok=True)
-        except OSError as err:
-            raise ConfigError(f"{folder}: cannot be created ({err.strerror})") from None
-        self._outputs.write(folder, names)
+            with folder_written_whole(folder) as tmp:
+                self._outputs.write(tmp, names)
+        except Exception as err:  # the batch's rule: one line naming the trial and the cause
+            cause = output_failure(err, out)
+            if cause is not None:
+                raise ConfigError(cause) from None
+            raise TrialError(self.path.name, write_failure_cause(err, out)) from err
         return folder
 
     def _record(self) -> TrialResult:
@@ -284,7 +299,9 @@ class ProcessedSession:
     def write(self, out_dir: PathLike, outputs: Sequence[str] | str | None = None) -> list[Path]:
         """Write every trial that did not fail into ``out_dir/<session>/<trial>/``
         (:meth:`ProcessedTrial.write`), and the session's files across them into
-        ``out_dir/<session>/`` as ``gait run`` writes them.
+        ``out_dir/<session>/`` as ``gait run`` writes them. Each trial's folder is written whole
+        or not at all, and the session's files each through a temporary file; an error stops the
+        writing with the error of :meth:`ProcessedTrial.write`.
 
         Parameters
         ----------
@@ -327,8 +344,10 @@ def process(
     subject : mapping or str or os.PathLike, optional
         The subject's values, instead of the ``subject.toml`` of the trial's folder: a mapping
         of ``subject.toml`` keys (``{"mass_kg": 72.6, "leg_length_mm": {"left": 940, "right":
-        935}}``; lengths in mm) or the path of such a file. Values given here rank as those of
-        ``subject.toml`` do and are recorded with that source.
+        935}}``; lengths in mm) or the path of a TOML file of such keys. The values are passed
+        to ingestion in memory (nothing is written), rank where ``subject.toml`` ranks and are
+        recorded with their source: ``"given to pipeline.process"`` for a mapping, the file's
+        name for a file.
     config : mapping or str or os.PathLike, optional
         Settings overriding the defaults: the path of a TOML file (as ``gait run --config``), or
         a mapping of overrides in the TOML's shape, e.g. ``{"signals": {"cutoff_hz": 6.0}}``.
@@ -355,7 +374,7 @@ def process(
     >>> result.status
     'ok'
     >>> result.summary["subject"]["mass_kg"]
-    {'value': 70.0, 'source': 'subject.toml'}
+    {'value': 70.0, 'source': 'given to pipeline.process'}
     >>> result.summary["kinematics_derivatives"]["cutoff_hz"]
     6.0
     >>> pipeline.process("sample_data/sim_normal/missing.c3d")
@@ -371,10 +390,10 @@ def process(
             "(pipeline.process_session takes a session folder)"
         )
     (job,) = discover([path])
-    with _subject_session(job, subject) as job_here:
-        if static is not None:
-            job_here = dataclasses.replace(job_here, static=_trial_file(Path(static), "static"))
-        return _process_job(job_here, settings)
+    job = _with_subject(job, subject)
+    if static is not None:
+        job = dataclasses.replace(job, static=_trial_file(Path(static), "static"))
+    return _process_job(job, settings)
 
 
 def process_session(
@@ -442,51 +461,36 @@ def _trial_file(path: Path, what: str) -> Path:
     return path
 
 
-@contextmanager
-def _subject_session(
-    job: TrialJob, subject: Mapping[str, Any] | PathLike | None
-) -> Iterator[TrialJob]:
-    """``job`` with ``subject`` as its session's ``subject.toml``.
-
-    Ingestion reads ``subject.toml`` from the trial's session folder (DESIGN §2) and every
-    other file from beside the trial, so the given values go into a ``subject.toml`` of a
-    temporary folder of the session's name, which stands as the job's session folder while the
-    stages run. The values are checked there first: a wrong one is a :class:`ConfigError`
-    naming the key as the user wrote it.
-    """
+def _with_subject(job: TrialJob, subject: Mapping[str, Any] | PathLike | None) -> TrialJob:
+    """``job`` with ``subject`` as its given subject values, in place of its session's
+    ``subject.toml`` (:class:`~pipeline.model.subject.GivenSubject`). The values are checked
+    here first: a wrong one is a :class:`ConfigError` naming the key as the user wrote it."""
     if subject is None:
-        yield job
-        return
-    from .model.subject import read_subject_toml
-
+        return job
     if isinstance(subject, Mapping):
-        text, given_as = "".join(f"{k} = {_toml(v)}\n" for k, v in subject.items()), "subject"
+        given = GivenSubject(GIVEN_TO_PROCESS, "subject", dict(subject))
     elif isinstance(subject, str | os.PathLike):
         source = Path(subject)
         try:
-            text, given_as = source.read_text(encoding="utf-8"), str(source)
+            with source.open("rb") as f:
+                given = GivenSubject(source.name, str(source), tomllib.load(f))
+        except tomllib.TOMLDecodeError as err:
+            raise ConfigError(f"{source}: not valid TOML ({err})") from None
         except OSError as err:
             raise ConfigError(f"{source}: cannot read the subject file ({err.strerror})") from None
     else:
         raise ConfigError(
             f"subject = {subject!r}: expected a mapping of subject.toml keys or the path of one"
         )
-    holder = Path(tempfile.mkdtemp(prefix="gait-subject-"))
     try:
-        session_dir = holder / job.session
-        session_dir.mkdir()
-        toml = session_dir / "subject.toml"
-        toml.write_text(text, encoding="utf-8")
-        try:
-            values = read_subject_toml(toml, job.path.name)
-        except TrialError as err:
-            raise ConfigError(err.cause.replace(str(toml), given_as)) from None
-        if "static" in values:  # as in a session's subject.toml (DESIGN §2)
-            named = job.path.parent / str(values["static"])
-            job = dataclasses.replace(job, static=_trial_file(named, "static in subject"))
-        yield dataclasses.replace(job, session_dir=session_dir)
-    finally:
-        shutil.rmtree(holder, ignore_errors=True)
+        _, values = given.layer(job.path.name)
+    except TrialError as err:
+        raise ConfigError(err.cause) from None
+    job = dataclasses.replace(job, subject=given)
+    if "static" in values:  # as in a session's subject.toml (DESIGN §2)
+        named = job.path.parent / str(values["static"])
+        job = dataclasses.replace(job, static=_trial_file(named, "static in subject"))
+    return job
 
 
 def _output_names(outputs: Sequence[str] | str) -> list[str]:

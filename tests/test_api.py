@@ -188,10 +188,14 @@ def test_every_table_is_its_csv_file_of_the_cli_run(cli_run) -> None:
     ``subject=``, each of ``result.tables`` is the CSV file of ``gait run`` of that name, read
     back: the same files, the same columns in the same order, the same rows, the same labels,
     numbers to a relative 1e-6 (the files hold 9 significant digits) and the same empty
-    cells; ``result.summary`` is its summary.json."""
+    cells; ``result.summary`` is its summary.json, but for the source of the mass given to
+    the API, which it names."""
     for name, result in _api_trials().items():
         folder = cli_run / name
         summary = json.loads((folder / "summary.json").read_text(encoding="utf-8"))
+        if name.startswith("opensim"):  # given as subject= to the API, in subject.toml to gait
+            assert summary["subject"]["mass_kg"]["source"] == "subject.toml"
+            summary["subject"]["mass_kg"]["source"] = "given to pipeline.process"
         assert summary["status"] == result.status == "ok", name
         assert summary["stages"]["calibration"]["status"] == "ok", name
         _assert_close(result.summary, summary, name)
@@ -296,3 +300,114 @@ def test_a_trial_that_cannot_be_read_comes_back_failed(tmp_path) -> None:
     assert [(t.trial, t.status) for t in both.trials] == [("walk", "partial"), ("walk02", "failed")]
     assert both.trials[0].stages["calibration"]["reason"] == "no static trial in the session"
     assert both.write(tmp_path / "out", outputs=[]) == [tmp_path / "out" / "s1" / "walk"]
+
+
+# --- subject values in memory; writing whole or not at all ------------------------------------
+
+#: subject.toml keys of DESIGN §2 with plausible values unlike the sample walk's own (so each
+#: one decides what it feeds: the dynamics' mass, the hip centres' leg lengths and ASIS width).
+GIVEN_SUBJECT = {
+    "mass_kg": 71.5,
+    "leg_length_mm": {"left": 905.0, "right": 910.0},
+    "asis_distance_mm": 240.0,
+    "knee_width_mm": {"left": 104.0, "right": 106.0},
+}
+
+
+def _csv_bytes(folder: Path) -> dict[str, bytes]:
+    return {p.name: p.read_bytes() for p in sorted(folder.glob("*.csv"))}
+
+
+def test_a_subject_mapping_is_passed_in_memory_as_subject_toml_would_be(
+    tmp_path, monkeypatch
+) -> None:
+    """Cross-check of two routes in (DESIGN §2, §5): the sample walk with the subject values
+    given as a mapping to ``pipeline.process`` and the same walk in a copy of its session with
+    a ``subject.toml`` of those keys give byte-identical CSV files and the same summary.json
+    but for each given value's source, which names the route ("given to pipeline.process"
+    against "subject.toml"); the mapping reaches ingestion without a file written anywhere."""
+    session = tmp_path / "data" / WALK.parent.name
+    session.mkdir(parents=True)
+    for file in WALK.parent.glob("*.c3d"):
+        shutil.copy(file, session / file.name)
+    lines = [
+        f"{k} = {{ left = {v['left']}, right = {v['right']} }}"
+        if isinstance(v, dict)
+        else f"{k} = {v}"
+        for k, v in GIVEN_SUBJECT.items()
+    ]
+    (session / "subject.toml").write_text("\n".join(lines) + "\n", encoding="utf-8")
+    from_toml = pipeline.process(session / WALK.name)
+
+    def no_writing(*args, **kwargs):
+        raise AssertionError("pipeline.process wrote a file for the subject values")
+
+    with monkeypatch.context() as m:
+        for name in ("mkdtemp", "mkstemp", "NamedTemporaryFile", "TemporaryDirectory"):
+            m.setattr(f"tempfile.{name}", no_writing)
+        for name in ("write_text", "write_bytes", "mkdir"):
+            m.setattr(f"pathlib.Path.{name}", no_writing)
+        given = pipeline.process(WALK, subject=GIVEN_SUBJECT)
+    assert given.status == from_toml.status == "ok"
+
+    ours, theirs = given.summary, from_toml.summary
+    keys = {"mass_kg", "asis_distance_m"} | {
+        f"{s}_{k}" for s in "rl" for k in ("leg_length_m", "knee_width_m")
+    }
+    for key in keys:
+        assert ours["subject"][key]["source"] == "given to pipeline.process", key
+        assert theirs["subject"][key]["source"] == "subject.toml", key
+        assert ours["subject"][key]["value"] == theirs["subject"][key]["value"], key
+        theirs["subject"][key]["source"] = "given to pipeline.process"
+    assert ours["subject"]["mass_kg"]["value"] == GIVEN_SUBJECT["mass_kg"]
+    assert ours == theirs
+
+    a = _csv_bytes(given.write(tmp_path / "a", outputs="csv"))
+    b = _csv_bytes(from_toml.write(tmp_path / "b", outputs="csv"))
+    assert len(a) == 9 and a == b
+    # and the values matter: without them the walk's tables are not these
+    assert _csv_bytes(pipeline.process(WALK).write(tmp_path / "c", outputs="csv")) != a
+
+
+def test_a_writer_failing_midway_leaves_no_partial_folder(tmp_path, monkeypatch) -> None:
+    """Bad input (DESIGN §6: write into a temporary folder and rename): when a writer raises
+    after the CSV files are written, ``write`` raises one line naming the trial and the cause,
+    a trial folder that did not exist is not made, one that did is left as it was, and no
+    temporary folder is left beside it; the session's ``write`` likewise."""
+    result = pipeline.process(WALK)
+    out = tmp_path / "out"
+    trial_dir = out / "sim_normal" / "walk"
+
+    def broken_writer(path, summary):
+        raise RuntimeError("disk\nfull")
+
+    monkeypatch.setattr("pipeline.report.write.write_summary", broken_writer)
+    with pytest.raises(TrialError) as err:
+        result.write(out, outputs="csv")
+    assert str(err.value) == "walk.c3d: internal error: RuntimeError: disk full"
+    assert not trial_dir.exists()
+    assert list((out / "sim_normal").iterdir()) == []
+    with pytest.raises(TrialError):
+        pipeline.process_session(WALK.parent).write(out, outputs="csv")
+    assert list((out / "sim_normal").iterdir()) == []
+
+    monkeypatch.undo()
+    result.write(out, outputs="csv")
+    before = {p.name: p.read_bytes() for p in trial_dir.iterdir()}
+    assert "summary.json" in before and len(before) == 10
+    monkeypatch.setattr("pipeline.report.write.write_summary", broken_writer)
+    with pytest.raises(TrialError):
+        result.write(out, outputs="csv")
+    assert {p.name: p.read_bytes() for p in trial_dir.iterdir()} == before
+    assert [p.name for p in (out / "sim_normal").iterdir()] == ["walk"]
+
+
+def test_an_output_folder_that_cannot_be_written_is_a_config_error(tmp_path) -> None:
+    """Bad input (DESIGN §6: an output folder that cannot be written is a usage error): a file
+    where the output folder should be gives one line naming the folder, and no traceback."""
+    blocking = tmp_path / "out"
+    blocking.write_text("not a folder\n", encoding="utf-8")
+    with pytest.raises(ConfigError) as err:
+        pipeline.process(WALK).write(blocking, outputs="csv")
+    assert "cannot write the output folder" in str(err.value) and str(blocking) in str(err.value)
+    assert "\n" not in str(err.value)

@@ -11,7 +11,8 @@ from __future__ import annotations
 import os
 import shutil
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field, replace
 from functools import cache
 from pathlib import Path
@@ -56,7 +57,8 @@ def ingest_stage(job: TrialJob, settings: Settings, cache: StageCache) -> Trial:
     from ..stages.ingest import load_trial
 
     siblings = [p for p in job.path.parent.iterdir() if p.suffix.lower() in (".mot", ".vsk", ".mp")]
-    toml = job.session_dir / "subject.toml"
+    given = job.subject
+    toml = job.session_dir / "subject.toml" if given is None else [given.source, given.values]
     key = stage_key(
         "ingest",
         job.path,
@@ -72,7 +74,7 @@ def ingest_stage(job: TrialJob, settings: Settings, cache: StageCache) -> Trial:
     return cache.get_or_compute(
         "ingest",
         key,
-        lambda: load_trial(job.path, settings, job.session_dir, is_static=job.is_static),
+        lambda: load_trial(job.path, settings, job.session_dir, job.is_static, job.subject),
     )
 
 
@@ -85,7 +87,7 @@ def static_calibration(job: TrialJob, trial: Trial, settings: Settings, cache: S
     if job.is_static:
         static = trial
     else:
-        static_job = TrialJob(job.static, job.session_dir, job.static, True)
+        static_job = TrialJob(job.static, job.session_dir, job.static, True, job.subject)
         try:
             static = ingest_stage(static_job, settings, cache)
         except TrialError as err:
@@ -358,36 +360,50 @@ def process_trial(
     from ..report.write import key_results, write_outputs
 
     result = TrialResult(job.session, job.trial_id, str(job.path), "failed")
-    final = out_root / job.session / job.trial_id
-    tmp = None
     cache = StageCache(out_root / ".cache" if use_cache else None)
     try:
-        final.parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{job.trial_id}.partial-", dir=final.parent))
-        stage_results = run_stages(job, Settings.from_config(config), cache, ingest_only)
-        write_outputs(tmp, stage_results, outputs)
-        result.status = stage_results.status
-        result.key_results = key_results(stage_results)
-        if before_rename is not None:
-            before_rename(tmp, result)
-        if final.exists():
-            shutil.rmtree(final)
-        os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes it private; the result is not
-        os.replace(tmp, final)
+        with folder_written_whole(out_root / job.session / job.trial_id) as tmp:
+            stage_results = run_stages(job, Settings.from_config(config), cache, ingest_only)
+            write_outputs(tmp, stage_results, outputs)
+            result.status = stage_results.status
+            result.key_results = key_results(stage_results)
+            if before_rename is not None:
+                before_rename(tmp, result)
     except TrialError as err:
         result.status, result.cause = "failed", err.cause
     except Exception as err:  # a bug must fail this trial only, with a readable line
         result.status = "failed"
-        result.cause = _output_failure(err, out_root) or (
-            f"internal error: {type(err).__name__}: {' '.join(str(err).split())}"
-        )
-    finally:
-        if tmp is not None:
-            shutil.rmtree(tmp, ignore_errors=True)
+        result.cause = write_failure_cause(err, out_root)
     return result
 
 
-def _output_failure(err: Exception, out_root: Path) -> str | None:
+@contextmanager
+def folder_written_whole(final: Path) -> Iterator[Path]:
+    """A hidden temporary folder beside ``final`` to write into; when the block ends without an
+    error it replaces ``final`` by a rename, otherwise it is removed, so ``final`` is either as
+    it was or complete, never partly written (DESIGN §6)."""
+    final.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.partial-", dir=final.parent))
+    try:
+        yield tmp
+        if final.exists():
+            shutil.rmtree(final)
+        os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes it private; the result is not
+        os.replace(tmp, final)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def write_failure_cause(err: Exception, out_root: Path) -> str:
+    """The one-line cause of an unexpected error while a trial ran or was written: a failure to
+    write into the output folder in the user's terms (:func:`output_failure`), else the error
+    named as an internal one."""
+    return output_failure(err, out_root) or (
+        f"internal error: {type(err).__name__}: {' '.join(str(err).split())}"
+    )
+
+
+def output_failure(err: Exception, out_root: Path) -> str | None:
     """The cause of a failure to write into the output folder (a full disk, a folder gone
     read-only or removed), in the user's terms; None for any other error."""
     if not isinstance(err, OSError) or err.filename is None:

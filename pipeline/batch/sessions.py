@@ -6,8 +6,12 @@ import re
 from dataclasses import dataclass
 from difflib import SequenceMatcher
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from ..errors import ConfigError
+
+if TYPE_CHECKING:
+    from ..model.subject import GivenSubject
 
 _STATIC_WORDS = re.compile(r"static|calib|(?<![a-z])cal(?![a-z])", re.IGNORECASE)
 TRIAL_SUFFIXES = (".c3d", ".trc")
@@ -15,12 +19,14 @@ TRIAL_SUFFIXES = (".c3d", ".trc")
 
 @dataclass(frozen=True)
 class TrialJob:
-    """One trial to process: its file, its session folder, and that session's static trial."""
+    """One trial to process: its file, its session folder, and that session's static trial;
+    ``subject``: values given in memory in place of the session's ``subject.toml`` (DESIGN §5)."""
 
     path: Path
     session_dir: Path
     static: Path | None
     is_static: bool
+    subject: GivenSubject | None = None
 
     @property
     def session(self) -> str:

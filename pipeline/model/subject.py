@@ -1,12 +1,13 @@
 """Subject parameters with their sources (DESIGN §2).
 
 Each value is taken from the first source that has it, in this order: ``subject.toml`` in the
-session folder, a Vicon ``.vsk`` beside the trial, the C3D ``PROCESSING`` group, a Vicon ``.mp``
-beside the trial, a measurement on the static trial, a measurement on the motion trial itself
-(:mod:`pipeline.stages.subject_measure`, METHODS §15), then defaults (the configuration's, and knee
-and ankle widths proportional to the leg length), flagged as such. Values are SI inside (lengths in
-metres; ``subject.toml`` and Vicon files give millimetres, as labs measure them). Body mass has
-no default: without it the dynamics stage is skipped.
+session folder (or, in its place, values given in memory: :class:`GivenSubject`), a Vicon ``.vsk``
+beside the trial, the C3D ``PROCESSING`` group, a Vicon ``.mp`` beside the trial, a measurement on
+the static trial, a measurement on the motion trial itself (:mod:`pipeline.stages.subject_measure`,
+METHODS §15), then defaults (the configuration's, and knee and ankle widths proportional to the leg
+length), flagged as such. Values are SI inside (lengths in metres; ``subject.toml`` and Vicon files
+give millimetres, as labs measure them). Body mass has no default: without it the dynamics stage is
+skipped.
 
 Keys: ``mass_kg``, ``height_m``, ``sex``, ``marker_diameter_m``, ``asis_distance_m`` and, per
 side ``r_``/``l_``: ``leg_length_m``, ``asis_trochanter_m``, ``knee_width_m``,
@@ -18,6 +19,7 @@ from __future__ import annotations
 import difflib
 import tomllib
 from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -114,13 +116,33 @@ def plausible_measurements(
     return kept, notes
 
 
-def _number(path: Path, key: str, value: Any, unit: str, trial: str) -> float:
-    """A subject.toml number, or a one-line error naming the file, the key and the form."""
+def _number(where: str, key: str, value: Any, unit: str, trial: str) -> float:
+    """A subject number, or a one-line error naming where it was given, the key and the form."""
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise TrialError(
-            trial, f"{path}: {key} = {value!r} is not a number; {key} is a number in {unit}"
+            trial, f"{where}: {key} = {value!r} is not a number; {key} is a number in {unit}"
         )
     return float(value)
+
+
+@dataclass(frozen=True)
+class GivenSubject:
+    """Subject values given in ``subject.toml``'s keys and units (DESIGN §2) from somewhere
+    other than the session's ``subject.toml`` (a mapping given to :func:`pipeline.process`, or
+    a TOML file of another name), ranked where ``subject.toml`` ranks and instead of it.
+
+    ``source`` is the source name ``summary.json`` records with each value; ``where`` names the
+    values in messages (the argument, or the file's path); ``values`` are subject.toml keys.
+    """
+
+    source: str
+    where: str
+    values: Mapping[str, Any]
+
+    def layer(self, trial: str) -> tuple[str, dict[str, Any]]:
+        """The ``(source, SI values)`` layer of :func:`resolve_subject`; a wrong key or value
+        fails ``trial`` with one line naming :attr:`where` and the key."""
+        return self.source, subject_values(self.values, self.where, trial)
 
 
 def read_subject_toml(path: Path, trial: str) -> dict[str, Any]:
@@ -136,18 +158,27 @@ def read_subject_toml(path: Path, trial: str) -> dict[str, Any]:
         raise TrialError(trial, f"{path}: not valid TOML ({err})") from err
     except OSError as err:
         raise TrialError(trial, f"{path}: cannot be read ({err.strerror})") from err
+    return subject_values(raw, str(path), trial)
+
+
+def subject_values(raw: Mapping[str, Any], where: str, trial: str) -> dict[str, Any]:
+    """Values in ``subject.toml``'s keys and units converted to SI keys (DESIGN §2).
+
+    Every error is one line that names ``where`` (a file's path, or the argument the values were
+    given as), the key and the expected form; the trial ``trial`` fails with it.
+    """
     out: dict[str, Any] = {}
     for key, value in raw.items():
         if key in _TOML_SCALARS:
             name, factor = _TOML_SCALARS[key]
-            out[name] = _number(path, key, value, key.rsplit("_", 1)[1], trial) * factor
+            out[name] = _number(where, key, value, key.rsplit("_", 1)[1], trial) * factor
         elif key in _TOML_PAIRS:
             form = f"{key} = {{ left = …, right = … }} in mm"
             if not isinstance(value, Mapping) or not set(value) <= {"left", "right"}:
-                raise TrialError(trial, f"{path}: {key} must be written {form}")
+                raise TrialError(trial, f"{where}: {key} must be written {form}")
             for side, side_key in (("r", "right"), ("l", "left")):
                 if side_key in value:
-                    number = _number(path, f"{key}.{side_key}", value[side_key], "mm", trial)
+                    number = _number(where, f"{key}.{side_key}", value[side_key], "mm", trial)
                     out[f"{side}_{_TOML_PAIRS[key]}"] = number * 1e-3
         elif key in _TOML_TEXT:
             out[key] = str(value)
@@ -157,7 +188,7 @@ def read_subject_toml(path: Path, trial: str) -> dict[str, Any]:
             hint = f" (did you mean {close[0]!r}?)" if close else ""
             raise TrialError(
                 trial,
-                f"{path}: unknown subject key {key!r}{hint}; the keys are {', '.join(known)}",
+                f"{where}: unknown subject key {key!r}{hint}; the keys are {', '.join(known)}",
             )
     return out
 

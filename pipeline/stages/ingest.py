@@ -107,10 +107,15 @@ def _fill_gaps(
 
 
 def _subject_layers(
-    path: Path, session_dir: Path, c3d: C3DFile | None, quality: QualityLog
+    path: Path,
+    session_dir: Path,
+    c3d: C3DFile | None,
+    quality: QualityLog,
+    given: subject.GivenSubject | None,
 ) -> list[tuple[str, dict[str, Any]]]:
     """Subject values from every given source, in DESIGN §2 precedence (the measurements on the
-    static and the motion trial come later, ranked below them: :func:`subject.session_subject`)."""
+    static and the motion trial come later, ranked below them: :func:`subject.session_subject`);
+    ``given`` values stand in the place of the session's ``subject.toml``."""
     from ..io import vsk
 
     layers: list[tuple[str, dict[str, Any]]] = []
@@ -119,7 +124,9 @@ def _subject_layers(
         if names:
             layers.append(("c3d:SUBJECTS", {"name": str(names[0]).strip()}))
     toml = session_dir / "subject.toml"
-    if toml.exists():
+    if given is not None:
+        layers.append(given.layer(path.name))
+    elif toml.exists():
         layers.append(("subject.toml", subject.read_subject_toml(toml, path.name)))
     for vsk_path in sorted(path.parent.glob("*.vsk")):
         layers.append(
@@ -141,10 +148,11 @@ def _given_subject(
     c3d: C3DFile | None,
     defaults: SubjectSettings,
     quality: QualityLog,
+    given: subject.GivenSubject | None,
 ) -> dict[str, Sourced]:
     """The subject values of every given source, resolved (:func:`subject.resolve_subject`,
     ``defaults`` the ``[subject]`` section)."""
-    layers = _subject_layers(path, session_dir, c3d, quality)
+    layers = _subject_layers(path, session_dir, c3d, quality, given)
     return subject.resolve_subject(layers, defaults, path.name)
 
 
@@ -168,6 +176,7 @@ def load_trial(
     settings: Settings | None = None,
     session_dir: Path | None = None,
     is_static: bool | None = None,
+    subject_given: subject.GivenSubject | None = None,
 ) -> Trial:
     """Read one trial (``.c3d``, or ``.trc`` with its ``.mot``) into a :class:`Trial`.
 
@@ -175,6 +184,8 @@ def load_trial(
     ``[ingest]``, ``[forceplates]``, ``[events]``, ``[subject]`` and the ``[dynamics]`` gravity
     (a given mass's weight, for the plates' stance rule); each helper takes its own section.
     ``is_static`` defaults to the naming rule of DESIGN §2 (``static``, ``calib``, ``cal``).
+    ``subject_given`` (values given in memory, e.g. to :func:`pipeline.process`) takes the place
+    of ``session_dir``'s ``subject.toml`` among the subject's sources.
     """
     path = Path(path)
     settings = settings or load_settings()
@@ -184,9 +195,9 @@ def load_trial(
     if not path.exists():
         raise TrialError(path.name, "file not found")
     if path.suffix.lower() == ".c3d":
-        return _load_c3d(path, settings, session_dir, is_static)
+        return _load_c3d(path, settings, session_dir, is_static, subject_given)
     if path.suffix.lower() == ".trc":
-        return _load_trc(path, settings, session_dir, is_static)
+        return _load_trc(path, settings, session_dir, is_static, subject_given)
     raise TrialError(path.name, f"unsupported file type {path.suffix!r} (expected .c3d or .trc)")
 
 
@@ -290,7 +301,13 @@ def _without_analogs(c3d: C3DFile) -> C3DFile:
     return replace(c3d, analogs=np.zeros((0, c3d.analogs.shape[1])))
 
 
-def _load_c3d(path: Path, settings: Settings, session_dir: Path, is_static: bool) -> Trial:
+def _load_c3d(
+    path: Path,
+    settings: Settings,
+    session_dir: Path,
+    is_static: bool,
+    subject_given: subject.GivenSubject | None,
+) -> Trial:
     c3d = read_c3d(path)
     quality = QualityLog()
     for note in c3d.notes:
@@ -306,7 +323,7 @@ def _load_c3d(path: Path, settings: Settings, session_dir: Path, is_static: bool
         path.name,
     )
     # the given subject values before the plates: a known mass makes the stance rule absolute
-    given = _given_subject(path, session_dir, c3d, settings.subject, quality)
+    given = _given_subject(path, session_dir, c3d, settings.subject, quality, subject_given)
     # plate by plate: each is built at the analog rate, gives its contacts and events, and is
     # kept at the point rate only (the analog-rate loads of four plates over 10 min: 170 MB)
     rejected: list[str] = []
@@ -363,7 +380,13 @@ def _grf_mot_for(trc: Path) -> Path | None:
     return None
 
 
-def _load_trc(path: Path, settings: Settings, session_dir: Path, is_static: bool) -> Trial:
+def _load_trc(
+    path: Path,
+    settings: Settings,
+    session_dir: Path,
+    is_static: bool,
+    subject_given: subject.GivenSubject | None,
+) -> Trial:
     from ..io import mot, trc
 
     data = trc.read_trc(path)
@@ -391,7 +414,7 @@ def _load_trc(path: Path, settings: Settings, session_dir: Path, is_static: bool
         by_source["plate"] = events_mod.contact_events(
             feet, m.time_s, settings.events, m.axes.vertical
         )
-    given = _given_subject(path, session_dir, None, settings.subject, quality)
+    given = _given_subject(path, session_dir, None, settings.subject, quality, subject_given)
     return _assemble(
         path,
         files,
