@@ -11,16 +11,10 @@ import numpy as np
 import pytest
 from conftest import reference_module, shared_path
 from test_newton_euler_3d import (
-    JOINT_LABELS,
-    MOMENT_R,
-    MOMENT_RMS,
     OPENSIM_FLEXION,
     OPENSIM_HZ,
-    POWER_RMS,
-    SIGNAL_SD,
     r_and_rms,
-    smoothed,
-    vicon_output,
+    vicon_kinetics_misses,
 )
 
 import pipeline
@@ -68,29 +62,13 @@ def test_pipeline_moments_and_powers_match_vicon(name: str) -> None:
     assert result.stages["dynamics"]["kinetics_3d"]["status"] == "ok"
     table = result.tables["dynamics_3d"]
     trial = result.results.trial
-    mass = float(trial.subject["mass_kg"].value)
-    c3d = read_c3d(shared_path("btkdata", "PiG", f"{name}.c3d"))
-    rate = trial.point_rate_hz
-    failures, checked = [], 0
-    for side, S in (("r", "R"), ("l", "L")):
-        if side not in trial.feet or trial.feet[side].contact.sum() < 20:
-            continue  # FlatFoot-Hole: the right foot's plate carries both feet
-        stance = trial.feet[side].contact
-        for joint, J in JOINT_LABELS.items():
-            columns = [f"{side}_{joint}_moment_{axis}_Nm" for axis in "xyz"]
-            ours = smoothed(table[columns].to_numpy() / mass, rate)
-            theirs = smoothed(vicon_output(c3d, f"{S}{J}Moment") / 1e3, rate)
-            for k, axis in enumerate("XYZ"):
-                r, rms = r_and_rms(ours[stance, k], theirs[stance, k])
-                signal = np.nanstd(theirs[stance, k]) >= SIGNAL_SD
-                checked += 1
-                if rms > MOMENT_RMS or (signal and r < MOMENT_R):
-                    failures.append(f"{S}{J}Moment {axis}: r {r:.3f}, RMS {rms:.3f} N·m/kg")
-            power = smoothed(table[f"{side}_{joint}_power_3d_W"].to_numpy() / mass, rate)
-            vicon_power = smoothed(vicon_output(c3d, f"{S}{J}Power")[:, 2], rate)
-            _, rms = r_and_rms(power[stance], vicon_power[stance])
-            if rms > POWER_RMS:
-                failures.append(f"{S}{J}Power Z: RMS {rms:.3f} W/kg")
+    failures, checked = vicon_kinetics_misses(
+        trial,
+        read_c3d(shared_path("btkdata", "PiG", f"{name}.c3d")),
+        lambda side, joint: table[[f"{side}_{joint}_moment_{a}_Nm" for a in "xyz"]].to_numpy(),
+        lambda side, joint: table[f"{side}_{joint}_power_3d_W"].to_numpy(),
+        float(trial.subject["mass_kg"].value),
+    )
     assert checked >= 9, f"{name}: too few stances on valid plates"
     assert not failures, f"{name}: " + "; ".join(failures)
 

@@ -323,6 +323,36 @@ def r_and_rms(ours: np.ndarray, theirs: np.ndarray) -> tuple[float, float]:
     )
 
 
+def vicon_kinetics_misses(trial, c3d, moment_of, power_of, mass: float) -> tuple[list[str], int]:
+    """The components that miss issue 22's targets against Plug-in Gait's stored ``*Moment``
+    (N·mm/kg) and ``*Power`` (W/kg) over each foot's stance on a valid plate, both low-passed
+    at :data:`COMPARE_HZ`: each moment component within 0.05 N·m/kg RMS and, where Vicon's has
+    signal (SD ≥ 0.05 N·m/kg), r ≥ 0.98; the total power (Vicon's Z) within 0.1 W/kg RMS.
+    ``moment_of(side, joint)`` is our (T, 3) moment in N·m, ``power_of(side, joint)`` our (T,)
+    power in W. Returns the misses and the number of moment components checked."""
+    rate = trial.point_rate_hz
+    failures, checked = [], 0
+    for side, S in (("r", "R"), ("l", "L")):
+        if side not in trial.feet or trial.feet[side].contact.sum() < 20:
+            continue  # FlatFoot-Hole: the right foot's plate carries both feet
+        stance = trial.feet[side].contact
+        for joint, J in JOINT_LABELS.items():
+            ours = smoothed(moment_of(side, joint) / mass, rate)
+            theirs = smoothed(vicon_output(c3d, f"{S}{J}Moment") / 1e3, rate)
+            for k, axis in enumerate("XYZ"):
+                r, rms = r_and_rms(ours[stance, k], theirs[stance, k])
+                signal = np.nanstd(theirs[stance, k]) >= SIGNAL_SD
+                checked += 1
+                if rms > MOMENT_RMS or (signal and r < MOMENT_R):
+                    failures.append(f"{S}{J}Moment {axis}: r {r:.3f}, RMS {rms:.3f} N·m/kg")
+            power = smoothed(power_of(side, joint) / mass, rate)
+            vicon_power = smoothed(vicon_output(c3d, f"{S}{J}Power")[:, 2], rate)
+            _, rms = r_and_rms(power[stance], vicon_power[stance])
+            if rms > POWER_RMS:
+                failures.append(f"{S}{J}Power Z: RMS {rms:.3f} W/kg")
+    return failures, checked
+
+
 @pytest.mark.shared
 def test_stance_moments_and_powers_match_vicon(pig_walk):
     """Vicon reference (issue 22 must-show): our kinetics on Vicon's own segment frames and
@@ -340,27 +370,13 @@ def test_stance_moments_and_powers_match_vicon(pig_walk):
     0.012; powers 0.047-0.068. The components without signal (knee and ankle Z, ankle Y of
     FlatFoot-Full): RMS ≤ 0.003."""
     name, kin, c3d, trial = pig_walk
-    rate = trial.point_rate_hz
-    mass = kin.body_mass_kg
-    failures, checked = [], 0
-    for side, S in (("r", "R"), ("l", "L")):
-        if side not in trial.feet or trial.feet[side].contact.sum() < 20:
-            continue
-        stance = trial.feet[side].contact
-        for joint, J in JOINT_LABELS.items():
-            ours = smoothed(kin.moment_Nm[f"{side}_{joint}"] / mass, rate)
-            theirs = smoothed(vicon_output(c3d, f"{S}{J}Moment") / 1e3, rate)
-            for k, axis in enumerate("XYZ"):
-                r, rms = r_and_rms(ours[stance, k], theirs[stance, k])
-                signal = np.nanstd(theirs[stance, k]) >= SIGNAL_SD
-                checked += 1
-                if rms > MOMENT_RMS or (signal and r < MOMENT_R):
-                    failures.append(f"{S}{J}Moment {axis}: r {r:.3f}, RMS {rms:.3f} N·m/kg")
-            power = smoothed(kin.power_W[f"{side}_{joint}"] / mass, rate)
-            vicon_power = smoothed(vicon_output(c3d, f"{S}{J}Power")[:, 2], rate)
-            _, rms = r_and_rms(power[stance], vicon_power[stance])
-            if rms > POWER_RMS:
-                failures.append(f"{S}{J}Power Z: RMS {rms:.3f} W/kg")
+    failures, checked = vicon_kinetics_misses(
+        trial,
+        c3d,
+        lambda side, joint: kin.moment_Nm[f"{side}_{joint}"],
+        lambda side, joint: kin.power_W[f"{side}_{joint}"],
+        kin.body_mass_kg,
+    )
     assert checked >= 9, f"{name}: too few stances on valid plates"
     assert not failures, f"{name}: " + "; ".join(failures)
 
