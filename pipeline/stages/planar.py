@@ -430,6 +430,116 @@ def fit_chain(
     return q
 
 
+#: The fastest rotation taken as possible for a segment of the chain, rad/s. Sagittal segment
+#: angular velocities in walking peak in swing, the shank and foot being the fastest, at a few
+#: hundred degrees per second (Winter 2009, Appendix A; Mentiplay et al. 2018 for the joints
+#: across walking speeds); 1000°/s bounds them with a margin.
+MAX_SEGMENT_RATE_RAD_S = np.radians(1000.0)
+
+
+def continuous_branch(
+    chain: ChainModel, measured: np.ndarray, q: np.ndarray, time_s: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """q (T, 9) on the branch continuous in time: no segment turns faster than
+    :data:`MAX_SEGMENT_RATE_RAD_S` between the frames of its angle (DESIGN §3, METHODS §8.2).
+
+    Where points are missing the chain's least squares can have more than one minimum (a knee
+    bent either way between a hip and an ankle), a weak one (a thigh seen by its hip centre
+    alone) or none (a shank and foot seen by the toe alone), and a frame's fit can land far
+    from its neighbours'. The best-seen frames (the most points with weight, fitted from their
+    joint-centre angles) are trusted; every run of the other frames is walked from each trusted
+    neighbour (:func:`_walk_branch`), and each frame keeps the walk that leaves it fewer angles
+    empty (the nearer neighbour's on a tie). ``measured`` (T, K, 2) is the fit's input, as
+    :func:`fit_chain` takes it. Returns q and the (T, 7) mask of the angles left NaN (order
+    :data:`~pipeline.model.trial.SEGMENTS`).
+    """
+    q = np.array(q, dtype=float)
+    lost = np.zeros((len(q), len(SEGMENTS)), dtype=bool)
+    fitted = np.all(np.isfinite(q), axis=1)
+    if not fitted.any():
+        return q, lost
+    seen = np.all(np.isfinite(measured), axis=-1).sum(axis=1)
+    trusted = fitted & (seen == seen[fitted].max())
+    first_trusted = int(np.flatnonzero(trusted)[0])
+    watched = ~_unseen(chain, measured[first_trusted], q[first_trusted])
+    edges = np.flatnonzero(np.diff(np.r_[False, ~trusted, False].astype(int)))
+    for first, end in zip(edges[::2], edges[1::2], strict=True):
+        walks = []
+        if first > 0:
+            frames = range(first, end)
+            walks.append((first - 1, *_walk_branch(chain, measured, q, time_s, frames, watched)))
+        if end < len(q):
+            frames = range(end - 1, first - 1, -1)
+            walks.append((end, *_walk_branch(chain, measured, q, time_s, frames, watched)))
+        for t in range(first, end):
+            _, q[t], lost[t] = min(
+                ((anchor, q_w[t], lost_w[t]) for anchor, q_w, lost_w in walks),
+                key=lambda walk: (walk[2].sum(), abs(t - walk[0])),
+            )
+    return q, lost
+
+
+def _walk_branch(
+    chain: ChainModel,
+    measured: np.ndarray,
+    q: np.ndarray,
+    time_s: np.ndarray,
+    frames: range,
+    watched: np.ndarray,
+) -> tuple[dict[int, np.ndarray], dict[int, np.ndarray]]:
+    """One walk of :func:`continuous_branch` over ``frames``, a run of frames that are not
+    trusted, from the trusted frame just before the first (forward or backward).
+
+    On each fitted frame, an angle the points do not determine (:func:`_unseen`) is NaN. An
+    angle that has turned from its last accepted value more than the bound allows in the time
+    between (or with so much time between that the bound allows any angle: ω·Δt ≥ π) makes the
+    frame fitted again from the accepted solution, the continuation of the branch; an angle
+    still beyond the bound is NaN with the segments below it (their angles rest on it). Only the
+    ``watched`` segments (those the trusted frames determine) are checked. Returns per frame its
+    q and its (7,) mask of the angles left NaN.
+    """
+    below = [[k for k, name in enumerate(SEGMENTS) if seg in _chain(name)] for seg in SEGMENTS]
+    anchor = frames.start - frames.step
+    ref, ref_t = q[anchor].copy(), np.full(len(SEGMENTS), anchor)
+    out_q: dict[int, np.ndarray] = {}
+    out_lost: dict[int, np.ndarray] = {}
+
+    def turned(q_t: np.ndarray, t: int) -> np.ndarray:
+        reach = MAX_SEGMENT_RATE_RAD_S * np.abs(time_s[t] - time_s[ref_t])
+        return watched & ((reach >= np.pi) | (np.abs(wrap(q_t[2:] - ref[2:])) > reach))
+
+    for t in frames:
+        q_t, gone = q[t].copy(), np.zeros(len(SEGMENTS), dtype=bool)
+        if np.all(np.isfinite(q_t)):
+            blind = watched & _unseen(chain, measured[t], q_t)
+            if (turned(q_t, t) & ~blind).any():
+                q_t = fit_chain(chain, measured[t : t + 1], ref[None])[0]
+                blind = watched & _unseen(chain, measured[t], q_t)
+            gone = blind.copy()
+            for j in np.flatnonzero(turned(q_t, t) & ~blind):
+                gone[below[j]] = True
+            q_t[2:][gone] = np.nan
+            ref[:2], ref[2:][~gone], ref_t[~gone] = q_t[:2], q_t[2:][~gone], t
+        out_q[t], out_lost[t] = q_t, gone
+    return out_q, out_lost
+
+
+#: Relative eigenvalue under which a direction of the fit's normal matrix counts as unseen:
+#: numerical rank, as a least-squares solver's rcond (exact null directions come out near the
+#: machine precision, a point with a lever of a few millimetres some five orders higher).
+UNSEEN_RCOND = 1e-9
+
+
+def _unseen(chain: ChainModel, measured_t: np.ndarray, q_t: np.ndarray) -> np.ndarray:
+    """(7,) mask: the segment angles one frame's points do not determine (they take part in a
+    null direction of the fit's normal matrix JᵀWJ), for points (K, 2) and q (9,)."""
+    weight = np.all(np.isfinite(measured_t), axis=-1).astype(float)[None]
+    normal, _ = chain.normal_equations(q_t[None], weight, np.zeros((1, *measured_t.shape)))
+    value, vector = np.linalg.eigh(normal[0])
+    null = vector[2:, value <= UNSEEN_RCOND * value[-1]]
+    return (null**2).sum(axis=1) > UNSEEN_RCOND
+
+
 def _residuals_mm(chain: ChainModel, q: np.ndarray, measured: np.ndarray) -> dict[str, float]:
     """RMS distance (mm) between model and measured points, per segment over all frames."""
     dist = np.linalg.norm(chain.positions(q) - measured, axis=-1)  # (T, K)
@@ -639,7 +749,11 @@ def planar_kinematics(
             )
         start = q_jc.copy()
         start[:, no_angle] = 0.0  # a dropped segment has no point: its angle stays put
-        q = fit_chain(chain, np.where(bridged[..., None], np.nan, measured), start)
+        weighted = np.where(bridged[..., None], np.nan, measured)
+        q, lost = continuous_branch(
+            chain, weighted, fit_chain(chain, weighted, start), centres.time_s
+        )
+        quality.extend(_discontinuity_notes(lost, centres.time_s))
         q[:, no_angle] = np.nan
         residuals = _residuals_mm(chain, q, measured)
         points = _model_points(chain, q, feet)
@@ -677,6 +791,38 @@ def planar_kinematics(
         quality=quality,
         dropped=dropped,
     )
+
+
+def _time_ranges(time_s: np.ndarray, frames: np.ndarray) -> str:
+    """Runs of frames as times, e.g. ``3.02–3.16 s, 3.40 s``, to the frame interval's digits."""
+    if frames.size == 0:
+        return ""
+    interval = float(np.median(np.diff(time_s))) if time_s.size > 1 else 1.0
+    digits = max(2, int(np.ceil(-np.log10(interval))))
+    breaks = np.flatnonzero(np.diff(frames) > 1)
+    runs = zip(frames[np.r_[0, breaks + 1]], frames[np.r_[breaks, frames.size - 1]], strict=True)
+    return ", ".join(
+        f"{time_s[a]:.{digits}f} s"
+        if a == b
+        else f"{time_s[a]:.{digits}f}–{time_s[b]:.{digits}f} s"
+        for a, b in runs
+    )
+
+
+def _discontinuity_notes(lost: np.ndarray, time_s: np.ndarray) -> list[str]:
+    """Quality notes for the angles :func:`continuous_branch` left NaN, per segment."""
+    notes = []
+    for j, segment in enumerate(SEGMENTS):
+        frames = np.flatnonzero(lost[:, j])
+        if frames.size:
+            side, _, name = segment.rpartition("_")
+            notes.append(
+                f"rigid chain: {f'{side} ' if side else ''}{name} angle left empty on "
+                f"{frames.size} frames ({_time_ranges(time_s, frames)}): points missing or "
+                "gap-filled there, and what is left does not determine it or no fit of it stays "
+                f"within {np.degrees(MAX_SEGMENT_RATE_RAD_S):.0f}°/s of the frames around"
+            )
+    return notes
 
 
 def _interpolated(centres: JointCentres, names: Sequence[str]) -> np.ndarray:
