@@ -493,10 +493,11 @@ def _walk_branch(
     On each fitted frame, an angle the points do not determine (:func:`_unseen`) is NaN. An
     angle that has turned from its last accepted value more than the bound allows in the time
     between (or with so much time between that the bound allows any angle: ω·Δt ≥ π) makes the
-    frame fitted again from the accepted solution, the continuation of the branch; an angle
-    still beyond the bound is NaN with the segments below it (their angles rest on it). Only the
-    ``watched`` segments (those the trusted frames determine) are checked. Returns per frame its
-    q and its (7,) mask of the angles left NaN.
+    frame fitted again from the accepted solution, the continuation of the branch. A knee whose
+    centre is not seen is put on its flexed branch (:func:`_knees_to_flex`) unless that makes
+    more angles jump. An angle still beyond the bound is NaN with the segments below it (their
+    angles rest on it). Only the ``watched`` segments (those the trusted frames determine) are
+    checked. Returns per frame its q and its (7,) mask of the angles left NaN.
     """
     below = [[k for k, name in enumerate(SEGMENTS) if seg in _chain(name)] for seg in SEGMENTS]
     anchor = frames.start - frames.step
@@ -515,6 +516,12 @@ def _walk_branch(
             if (turned(q_t, t) & ~blind).any():
                 q_t = fit_chain(chain, measured[t : t + 1], ref[None])[0]
                 blind = watched & _unseen(chain, measured[t], q_t)
+            for k in _knees_to_flex(chain, measured[t], q_t):
+                flexed = fit_chain(chain, measured[t : t + 1], _mirrored_knee(chain, q_t, k)[None])[
+                    0
+                ]
+                if (turned(flexed, t) & ~blind).sum() <= (turned(q_t, t) & ~blind).sum():
+                    q_t = flexed
             gone = blind.copy()
             for j in np.flatnonzero(turned(q_t, t) & ~blind):
                 gone[below[j]] = True
@@ -522,6 +529,38 @@ def _walk_branch(
             ref[:2], ref[2:][~gone], ref_t[~gone] = q_t[:2], q_t[2:][~gone], t
         out_q[t], out_lost[t] = q_t, gone
     return out_q, out_lost
+
+
+def _knees_to_flex(chain: ChainModel, measured_t: np.ndarray, q_t: np.ndarray) -> list[int]:
+    """Sides (0 right, 1 left) whose knee centre has no weight on this frame and whose fit has
+    the knee hyperextended (points (K, 2), q (9,)).
+
+    The chain sees the thigh by its hip and knee centres only, so with the knee centre missing
+    the hip and the ankle leave two knees, mirror images about the hip–ankle line, that fit the
+    points alike (the thigh's hip centre lies almost on P). The knee is a hinge that flexes one
+    way (Kapandji, The Physiology of the Joints, vol. 2: a few degrees of hyperextension), and
+    in walking it stays flexed but for a few degrees at heel strike and mid-stance (Winter 2009,
+    Appendix A): where the data cannot tell the two apart, the flexed one is the anatomical one.
+    """
+    out = []
+    for k, side in enumerate(SIDES):
+        knee = [i for i, (_, name) in enumerate(chain.names) if name == f"{side}_kjc"]
+        unseen = knee and not np.isfinite(measured_t[knee]).any()
+        if unseen and wrap(q_t[3 + 3 * k] - q_t[4 + 3 * k]) < 0.0:
+            out.append(k)
+    return out
+
+
+def _mirrored_knee(chain: ChainModel, q_t: np.ndarray, k: int) -> np.ndarray:
+    """q (9,) with side k's knee reflected about the hip–ankle line: thigh and shank angles
+    θ → 2φ − θ, φ the direction P → AJC (the ankle and the foot stay where they are)."""
+    side = SIDES[k]
+    thigh, shank = q_t[3 + 3 * k], q_t[4 + 3 * k]
+    ankle = chain.links_m[f"{side}_thigh"] * u(thigh) + chain.links_m[f"{side}_shank"] * u(shank)
+    phi = np.arctan2(ankle[1], ankle[0])
+    out = q_t.copy()
+    out[3 + 3 * k], out[4 + 3 * k] = 2.0 * phi - thigh, 2.0 * phi - shank
+    return out
 
 
 #: Relative eigenvalue under which a direction of the fit's normal matrix counts as unseen:
