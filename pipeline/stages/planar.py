@@ -461,16 +461,21 @@ def continuous_branch(
     seen = np.all(np.isfinite(measured), axis=-1).sum(axis=1)
     trusted = fitted & (seen == seen[fitted].max())
     first_trusted = int(np.flatnonzero(trusted)[0])
-    watched = ~_unseen(chain, measured[first_trusted], q[first_trusted])
+    watched = ~_unseen(chain, measured[[first_trusted]], q[[first_trusted]])[0]
+    blind = np.zeros_like(lost)
+    walked = fitted & ~trusted
+    blind[walked] = _unseen(chain, measured[walked], q[walked]) & watched
     edges = np.flatnonzero(np.diff(np.r_[False, ~trusted, False].astype(int)))
     for first, end in zip(edges[::2], edges[1::2], strict=True):
         walks = []
         if first > 0:
             frames = range(first, end)
-            walks.append((first - 1, *_walk_branch(chain, measured, q, time_s, frames, watched)))
+            walks.append(
+                (first - 1, *_walk_branch(chain, measured, q, time_s, frames, watched, blind))
+            )
         if end < len(q):
             frames = range(end - 1, first - 1, -1)
-            walks.append((end, *_walk_branch(chain, measured, q, time_s, frames, watched)))
+            walks.append((end, *_walk_branch(chain, measured, q, time_s, frames, watched, blind)))
         for t in range(first, end):
             _, q[t], lost[t] = min(
                 ((anchor, q_w[t], lost_w[t]) for anchor, q_w, lost_w in walks),
@@ -486,18 +491,20 @@ def _walk_branch(
     time_s: np.ndarray,
     frames: range,
     watched: np.ndarray,
+    blind: np.ndarray,
 ) -> tuple[dict[int, np.ndarray], dict[int, np.ndarray]]:
     """One walk of :func:`continuous_branch` over ``frames``, a run of frames that are not
     trusted, from the trusted frame just before the first (forward or backward).
 
-    On each fitted frame, an angle the points do not determine (:func:`_unseen`) is NaN. An
-    angle that has turned from its last accepted value more than the bound allows in the time
-    between (or with so much time between that the bound allows any angle: ω·Δt ≥ π) makes the
-    frame fitted again from the accepted solution, the continuation of the branch. A knee whose
-    centre is not seen is put on its flexed branch (:func:`_knees_to_flex`) unless that makes
-    more angles jump. An angle still beyond the bound is NaN with the segments below it (their
-    angles rest on it). Only the ``watched`` segments (those the trusted frames determine) are
-    checked. Returns per frame its q and its (7,) mask of the angles left NaN.
+    Only the ``watched`` segments (those the trusted frames determine) are checked. On each
+    fitted frame an angle the points do not determine (``blind`` (T, 7), :func:`_unseen`) is
+    NaN. An angle that has turned from its last accepted value more than the bound allows in
+    the time between (or with so much time between that the bound allows any angle: ω·Δt ≥ π)
+    makes the frame fitted again from the accepted solution, the continuation of the branch. A
+    knee whose centre is not seen is put on its flexed branch (:func:`_knees_to_flex`) unless
+    that makes more angles jump. An angle still beyond the bound is NaN with the segments below
+    it (their angles rest on it). Returns per frame its q and its (7,) mask of the angles left
+    NaN.
     """
     below = [[k for k, name in enumerate(SEGMENTS) if seg in _chain(name)] for seg in SEGMENTS]
     anchor = frames.start - frames.step
@@ -505,25 +512,27 @@ def _walk_branch(
     out_q: dict[int, np.ndarray] = {}
     out_lost: dict[int, np.ndarray] = {}
 
-    def turned(q_t: np.ndarray, t: int) -> np.ndarray:
+    def jumps(q_t: np.ndarray, t: int, unseen: np.ndarray) -> np.ndarray:
         reach = MAX_SEGMENT_RATE_RAD_S * np.abs(time_s[t] - time_s[ref_t])
-        return watched & ((reach >= np.pi) | (np.abs(wrap(q_t[2:] - ref[2:])) > reach))
+        turned = (reach >= np.pi) | (np.abs(wrap(q_t[2:] - ref[2:])) > reach)
+        return watched & ~unseen & turned
+
+    def refit(t: int, start: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        q_t = fit_chain(chain, measured[t : t + 1], start[None])[0]
+        return q_t, watched & _unseen(chain, measured[t : t + 1], q_t[None])[0]
 
     for t in frames:
         q_t, gone = q[t].copy(), np.zeros(len(SEGMENTS), dtype=bool)
         if np.all(np.isfinite(q_t)):
-            blind = watched & _unseen(chain, measured[t], q_t)
-            if (turned(q_t, t) & ~blind).any():
-                q_t = fit_chain(chain, measured[t : t + 1], ref[None])[0]
-                blind = watched & _unseen(chain, measured[t], q_t)
+            unseen = blind[t]
+            if jumps(q_t, t, unseen).any():
+                q_t, unseen = refit(t, ref)
             for k in _knees_to_flex(chain, measured[t], q_t):
-                flexed = fit_chain(chain, measured[t : t + 1], _mirrored_knee(chain, q_t, k)[None])[
-                    0
-                ]
-                if (turned(flexed, t) & ~blind).sum() <= (turned(q_t, t) & ~blind).sum():
-                    q_t = flexed
-            gone = blind.copy()
-            for j in np.flatnonzero(turned(q_t, t) & ~blind):
+                flexed, flexed_unseen = refit(t, _mirrored_knee(chain, q_t, k))
+                if jumps(flexed, t, flexed_unseen).sum() <= jumps(q_t, t, unseen).sum():
+                    q_t, unseen = flexed, flexed_unseen
+            gone = unseen.copy()
+            for j in np.flatnonzero(jumps(q_t, t, unseen)):
                 gone[below[j]] = True
             q_t[2:][gone] = np.nan
             ref[:2], ref[2:][~gone], ref_t[~gone] = q_t[:2], q_t[2:][~gone], t
@@ -569,14 +578,14 @@ def _mirrored_knee(chain: ChainModel, q_t: np.ndarray, k: int) -> np.ndarray:
 UNSEEN_RCOND = 1e-9
 
 
-def _unseen(chain: ChainModel, measured_t: np.ndarray, q_t: np.ndarray) -> np.ndarray:
-    """(7,) mask: the segment angles one frame's points do not determine (they take part in a
-    null direction of the fit's normal matrix JᵀWJ), for points (K, 2) and q (9,)."""
-    weight = np.all(np.isfinite(measured_t), axis=-1).astype(float)[None]
-    normal, _ = chain.normal_equations(q_t[None], weight, np.zeros((1, *measured_t.shape)))
-    value, vector = np.linalg.eigh(normal[0])
-    null = vector[2:, value <= UNSEEN_RCOND * value[-1]]
-    return (null**2).sum(axis=1) > UNSEEN_RCOND
+def _unseen(chain: ChainModel, measured: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """(T, 7) mask: the segment angles each frame's points do not determine (they take part in a
+    null direction of the fit's normal matrix JᵀWJ), for points (T, K, 2) and q (T, 9)."""
+    weight = np.all(np.isfinite(measured), axis=-1).astype(float)
+    normal, _ = chain.normal_equations(q, weight, np.zeros(measured.shape))
+    value, vector = np.linalg.eigh(normal)
+    null = value <= UNSEEN_RCOND * value[:, -1:]  # (T, 9)
+    return (vector[:, 2:, :] ** 2 * null[:, None, :]).sum(axis=2) > UNSEEN_RCOND
 
 
 def _residuals_mm(chain: ChainModel, q: np.ndarray, measured: np.ndarray) -> dict[str, float]:
