@@ -22,7 +22,8 @@ Two ways to get q (config ``[planar] method``):
   segment.
   A point that rests on gap-filled marker samples (``JointCentres.interpolated``) has no weight
   on those frames: the chain bridges the gap from the segments that are measured (a model-based
-  fill), instead of following a spline through noisy samples.
+  fill), instead of following a spline through noisy samples. Across such frames the fit is
+  kept on its branch continuous in time (:func:`continuous_branch`).
 """
 
 from __future__ import annotations
