@@ -22,7 +22,8 @@ Two ways to get q (config ``[planar] method``):
   segment.
   A point that rests on gap-filled marker samples (``JointCentres.interpolated``) has no weight
   on those frames: the chain bridges the gap from the segments that are measured (a model-based
-  fill), instead of following a spline through noisy samples.
+  fill), instead of following a spline through noisy samples. Across such frames the fit is
+  kept on its branch continuous in time (:func:`continuous_branch`).
 """
 
 from __future__ import annotations
@@ -430,6 +431,164 @@ def fit_chain(
     return q
 
 
+#: The fastest rotation taken as possible for a segment of the chain, rad/s. Sagittal segment
+#: angular velocities in walking peak in swing, the shank and foot being the fastest, at a few
+#: hundred degrees per second (Winter 2009, Appendix A; Mentiplay et al. 2018 for the joints
+#: across walking speeds); 1000°/s bounds them with a margin.
+MAX_SEGMENT_RATE_RAD_S = np.radians(1000.0)
+
+
+def continuous_branch(
+    chain: ChainModel, measured: np.ndarray, q: np.ndarray, time_s: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """q (T, 9) on the branch continuous in time: no segment turns faster than
+    :data:`MAX_SEGMENT_RATE_RAD_S` between the frames of its angle (DESIGN §3, METHODS §8.2).
+
+    Where points are missing the chain's least squares can have more than one minimum (a knee
+    bent either way between a hip and an ankle), a weak one (a thigh seen by its hip centre
+    alone) or none (a shank and foot seen by the toe alone), and a frame's fit can land far
+    from its neighbours'. The best-seen frames (the most points with weight, fitted from their
+    joint-centre angles) are trusted; every run of the other frames is walked from each trusted
+    neighbour (:func:`_walk_branch`), and each frame keeps the walk that leaves it fewer angles
+    empty (the nearer neighbour's on a tie). ``measured`` (T, K, 2) is the fit's input, as
+    :func:`fit_chain` takes it. Returns q and the (T, 7) mask of the angles left NaN (order
+    :data:`~pipeline.model.trial.SEGMENTS`).
+    """
+    q = np.array(q, dtype=float)
+    lost = np.zeros((len(q), len(SEGMENTS)), dtype=bool)
+    fitted = np.all(np.isfinite(q), axis=1)
+    if not fitted.any():
+        return q, lost
+    seen = np.all(np.isfinite(measured), axis=-1).sum(axis=1)
+    trusted = fitted & (seen == seen[fitted].max())
+    first_trusted = int(np.flatnonzero(trusted)[0])
+    watched = ~_unseen(chain, measured[[first_trusted]], q[[first_trusted]])[0]
+    blind = np.zeros_like(lost)
+    walked = fitted & ~trusted
+    blind[walked] = _unseen(chain, measured[walked], q[walked]) & watched
+    edges = np.flatnonzero(np.diff(np.r_[False, ~trusted, False].astype(int)))
+    for first, end in zip(edges[::2], edges[1::2], strict=True):
+        walks = []
+        if first > 0:
+            frames = range(first, end)
+            walks.append(
+                (first - 1, *_walk_branch(chain, measured, q, time_s, frames, watched, blind))
+            )
+        if end < len(q):
+            frames = range(end - 1, first - 1, -1)
+            walks.append((end, *_walk_branch(chain, measured, q, time_s, frames, watched, blind)))
+        for t in range(first, end):
+            _, q[t], lost[t] = min(
+                ((anchor, q_w[t], lost_w[t]) for anchor, q_w, lost_w in walks),
+                key=lambda walk: (walk[2].sum(), abs(t - walk[0])),
+            )
+    return q, lost
+
+
+def _walk_branch(
+    chain: ChainModel,
+    measured: np.ndarray,
+    q: np.ndarray,
+    time_s: np.ndarray,
+    frames: range,
+    watched: np.ndarray,
+    blind: np.ndarray,
+) -> tuple[dict[int, np.ndarray], dict[int, np.ndarray]]:
+    """One walk of :func:`continuous_branch` over ``frames``, a run of frames that are not
+    trusted, from the trusted frame just before the first (forward or backward).
+
+    Only the ``watched`` segments (those the trusted frames determine) are checked. On each
+    fitted frame an angle the points do not determine (``blind`` (T, 7), :func:`_unseen`) is
+    NaN. An angle that has turned from its last accepted value more than the bound allows in
+    the time between (or with so much time between that the bound allows any angle: ω·Δt ≥ π)
+    makes the frame fitted again from the accepted solution, the continuation of the branch. A
+    knee whose centre is not seen is put on its flexed branch (:func:`_knees_to_flex`) unless
+    that makes more angles jump. An angle still beyond the bound is NaN with the segments below
+    it (their angles rest on it). Returns per frame its q and its (7,) mask of the angles left
+    NaN.
+    """
+    below = [[k for k, name in enumerate(SEGMENTS) if seg in _chain(name)] for seg in SEGMENTS]
+    anchor = frames.start - frames.step
+    ref, ref_t = q[anchor].copy(), np.full(len(SEGMENTS), anchor)
+    out_q: dict[int, np.ndarray] = {}
+    out_lost: dict[int, np.ndarray] = {}
+
+    def jumps(q_t: np.ndarray, t: int, unseen: np.ndarray) -> np.ndarray:
+        reach = MAX_SEGMENT_RATE_RAD_S * np.abs(time_s[t] - time_s[ref_t])
+        turned = (reach >= np.pi) | (np.abs(wrap(q_t[2:] - ref[2:])) > reach)
+        return watched & ~unseen & turned
+
+    def refit(t: int, start: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        q_t = fit_chain(chain, measured[t : t + 1], start[None])[0]
+        return q_t, watched & _unseen(chain, measured[t : t + 1], q_t[None])[0]
+
+    for t in frames:
+        q_t, gone = q[t].copy(), np.zeros(len(SEGMENTS), dtype=bool)
+        if np.all(np.isfinite(q_t)):
+            unseen = blind[t]
+            if jumps(q_t, t, unseen).any():
+                q_t, unseen = refit(t, ref)
+            for k in _knees_to_flex(chain, measured[t], q_t):
+                flexed, flexed_unseen = refit(t, _mirrored_knee(chain, q_t, k))
+                if jumps(flexed, t, flexed_unseen).sum() <= jumps(q_t, t, unseen).sum():
+                    q_t, unseen = flexed, flexed_unseen
+            gone = unseen.copy()
+            for j in np.flatnonzero(jumps(q_t, t, unseen)):
+                gone[below[j]] = True
+            q_t[2:][gone] = np.nan
+            ref[:2], ref[2:][~gone], ref_t[~gone] = q_t[:2], q_t[2:][~gone], t
+        out_q[t], out_lost[t] = q_t, gone
+    return out_q, out_lost
+
+
+def _knees_to_flex(chain: ChainModel, measured_t: np.ndarray, q_t: np.ndarray) -> list[int]:
+    """Sides (0 right, 1 left) whose knee centre has no weight on this frame and whose fit has
+    the knee hyperextended (points (K, 2), q (9,)).
+
+    The chain sees the thigh by its hip and knee centres only, so with the knee centre missing
+    the hip and the ankle leave two knees, mirror images about the hip–ankle line, that fit the
+    points alike (the thigh's hip centre lies almost on P). The knee is a hinge that flexes one
+    way (Kapandji, The Physiology of the Joints, vol. 2: a few degrees of hyperextension), and
+    in walking it stays flexed but for a few degrees at heel strike and mid-stance (Winter 2009,
+    Appendix A): where the data cannot tell the two apart, the flexed one is the anatomical one.
+    """
+    out = []
+    for k, side in enumerate(SIDES):
+        knee = [i for i, (_, name) in enumerate(chain.names) if name == f"{side}_kjc"]
+        unseen = knee and not np.isfinite(measured_t[knee]).any()
+        if unseen and wrap(q_t[3 + 3 * k] - q_t[4 + 3 * k]) < 0.0:
+            out.append(k)
+    return out
+
+
+def _mirrored_knee(chain: ChainModel, q_t: np.ndarray, k: int) -> np.ndarray:
+    """q (9,) with side k's knee reflected about the hip–ankle line: thigh and shank angles
+    θ → 2φ − θ, φ the direction P → AJC (the ankle and the foot stay where they are)."""
+    side = SIDES[k]
+    thigh, shank = q_t[3 + 3 * k], q_t[4 + 3 * k]
+    ankle = chain.links_m[f"{side}_thigh"] * u(thigh) + chain.links_m[f"{side}_shank"] * u(shank)
+    phi = np.arctan2(ankle[1], ankle[0])
+    out = q_t.copy()
+    out[3 + 3 * k], out[4 + 3 * k] = 2.0 * phi - thigh, 2.0 * phi - shank
+    return out
+
+
+#: Relative eigenvalue under which a direction of the fit's normal matrix counts as unseen:
+#: numerical rank, as a least-squares solver's rcond (exact null directions come out near the
+#: machine precision, a point with a lever of a few millimetres some five orders higher).
+UNSEEN_RCOND = 1e-9
+
+
+def _unseen(chain: ChainModel, measured: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """(T, 7) mask: the segment angles each frame's points do not determine (they take part in a
+    null direction of the fit's normal matrix JᵀWJ), for points (T, K, 2) and q (T, 9)."""
+    weight = np.all(np.isfinite(measured), axis=-1).astype(float)
+    normal, _ = chain.normal_equations(q, weight, np.zeros(measured.shape))
+    value, vector = np.linalg.eigh(normal)
+    null = value <= UNSEEN_RCOND * value[:, -1:]  # (T, 9)
+    return (vector[:, 2:, :] ** 2 * null[:, None, :]).sum(axis=2) > UNSEEN_RCOND
+
+
 def _residuals_mm(chain: ChainModel, q: np.ndarray, measured: np.ndarray) -> dict[str, float]:
     """RMS distance (mm) between model and measured points, per segment over all frames."""
     dist = np.linalg.norm(chain.positions(q) - measured, axis=-1)  # (T, K)
@@ -639,7 +798,11 @@ def planar_kinematics(
             )
         start = q_jc.copy()
         start[:, no_angle] = 0.0  # a dropped segment has no point: its angle stays put
-        q = fit_chain(chain, np.where(bridged[..., None], np.nan, measured), start)
+        weighted = np.where(bridged[..., None], np.nan, measured)
+        q, lost = continuous_branch(
+            chain, weighted, fit_chain(chain, weighted, start), centres.time_s
+        )
+        quality.extend(_discontinuity_notes(lost, centres.time_s))
         q[:, no_angle] = np.nan
         residuals = _residuals_mm(chain, q, measured)
         points = _model_points(chain, q, feet)
@@ -677,6 +840,38 @@ def planar_kinematics(
         quality=quality,
         dropped=dropped,
     )
+
+
+def _time_ranges(time_s: np.ndarray, frames: np.ndarray) -> str:
+    """Runs of frames as times, e.g. ``3.02–3.16 s, 3.40 s``, to the frame interval's digits."""
+    if frames.size == 0:
+        return ""
+    interval = float(np.median(np.diff(time_s))) if time_s.size > 1 else 1.0
+    digits = max(2, int(np.ceil(-np.log10(interval))))
+    breaks = np.flatnonzero(np.diff(frames) > 1)
+    runs = zip(frames[np.r_[0, breaks + 1]], frames[np.r_[breaks, frames.size - 1]], strict=True)
+    return ", ".join(
+        f"{time_s[a]:.{digits}f} s"
+        if a == b
+        else f"{time_s[a]:.{digits}f}–{time_s[b]:.{digits}f} s"
+        for a, b in runs
+    )
+
+
+def _discontinuity_notes(lost: np.ndarray, time_s: np.ndarray) -> list[str]:
+    """Quality notes for the angles :func:`continuous_branch` left NaN, per segment."""
+    notes = []
+    for j, segment in enumerate(SEGMENTS):
+        frames = np.flatnonzero(lost[:, j])
+        if frames.size:
+            side, _, name = segment.rpartition("_")
+            notes.append(
+                f"rigid chain: {f'{side} ' if side else ''}{name} angle left empty on "
+                f"{frames.size} frames ({_time_ranges(time_s, frames)}): points missing or "
+                "gap-filled there, and what is left does not determine it or no fit of it stays "
+                f"within {np.degrees(MAX_SEGMENT_RATE_RAD_S):.0f}°/s of the frames around"
+            )
+    return notes
 
 
 def _interpolated(centres: JointCentres, names: Sequence[str]) -> np.ndarray:
