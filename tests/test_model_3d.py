@@ -19,7 +19,7 @@ from pipeline.model.trial import Trial
 from pipeline.stages import joints
 from pipeline.stages.angles_3d import cardan_yxz, clinical_angles, foot_progress_angles
 from pipeline.stages.foot_offsets import static_foot_offsets
-from pipeline.stages.model_3d import Model3D, model_3d
+from pipeline.stages.model_3d import Model3D, foot_flexion_axis_of, model_3d
 from pipeline.stages.segments_3d import rotate_about
 
 #: Each PiG file with its static (None: the session has none of the same subject) and the marker
@@ -321,17 +321,41 @@ def test_tibial_torsion_gives_vicons_tibia_and_knee_angles_on_sample09() -> None
     assert max(knee.values()) <= ANGLE_TARGET_DEG, knee
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="measured RAnkleAngles y 1.73°, LAnkleAngles y 1.93° RMS on sample 09 (x, z and foot "
-    "progression ≤ 0.15°), and its foot bones 5-15° from ours: Workstation 4.4's foot differs "
-    "about its long axis; not found",
-)
 def test_ankle_angles_match_vicon_on_sample09() -> None:
-    """Vicon reference (sample 09): each ankle and foot progression component within 0.5° RMS."""
-    figures = angle_errors_deg(*sample09())
+    """Vicon reference (sample 09, Workstation 4.4, tibial torsion −26° / −19°): each ankle and
+    foot progression component within 0.5° RMS. The ankle's Cardan is the foot corrected by the
+    static offsets in the ankle's (torsioned, malleolar) tibia; Workstation's uncorrected foot
+    takes its flexion axis from the knee–ankle–toe plane (with the tibia's, Nexus's, the ankle's
+    y component was 1.73° R / 1.93° L RMS off)."""
+    trial, model, vicon = sample09()
+    assert model.foot_flexion_axis.startswith("knee_plane (Vicon Workstation subject file")
+    figures = angle_errors_deg(trial, model, vicon)
     foot = {k: v for k, v in figures.items() if "Ankle" in k or "Foot" in k}
     assert max(foot.values()) <= ANGLE_TARGET_DEG, foot
+
+
+def test_the_corrected_foot_is_vicons_toe_bone_on_sample09() -> None:
+    """Vicon reference (sample 09's RTO*/LTO* bones): the foot frame, corrected by the static
+    offsets of 42798.mp, within 0.5° of Vicon's ``*TO*`` bone at every frame, each axis."""
+    _, model, vicon = sample09()
+    for side in "rl":
+        errors = axis_errors_deg(
+            model.segments[f"{side}_foot"], vicon_frame(vicon, f"{side.upper()}TO")
+        )
+        assert np.nanmax(errors) <= ANGLE_TARGET_DEG, (side, np.nanmax(errors, axis=0))
+
+
+def test_the_foot_flexion_axis_follows_the_program_that_wrote_the_file() -> None:
+    """Convention (Vicon's programs, as their stored outputs show): a Nexus file's feet use the
+    tibia's flexion axis, a file of Vicon Workstation the knee–ankle–toe plane, named in the
+    stage's record; a file of unknown origin gets the tibia's (the Reference Guide's)."""
+    trial, model, _ = pig_model("PiG_Motion-FlatFoot-Full.c3d")
+    assert model.foot_flexion_axis == "tibia (written by Vicon Nexus)"
+    assert foot_flexion_axis_of(Trial(**{**trial.__dict__, "software": "Vicon Workstation"})) == (
+        "knee_plane",
+        "written by Vicon Workstation",
+    )
+    assert foot_flexion_axis_of(Trial(**{**trial.__dict__, "software": ""}))[0] == "tibia"
 
 
 # ---------------------------------------------------------------------------------------------

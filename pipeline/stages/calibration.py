@@ -48,6 +48,7 @@ from ..model.trial import SIDES, Sourced, Trial
 from . import joints, planar
 from . import subject_measure as measure
 from .foot_offsets import static_foot_offsets
+from .model_3d import foot_flexion_axis_of
 
 #: Tracking clusters per segment: canonical names (``{S}`` = R or L) of markers that move with
 #: the segment: Plug-in Gait wand and joint markers, the OpenSim gait2354 three-marker clusters
@@ -235,7 +236,10 @@ def calibrate(static: Trial, settings: JointsSettings, gravity_m_s2: float) -> C
     values = static_values(markers, centres, kin, points, name)
     values["floor"] = floor_how
     try:
-        foot_offsets = static_foot_offsets(markers, centres, vertical, settings.foot_flat, name)
+        foot_axis, _ = foot_flexion_axis_of(static)
+        foot_offsets = static_foot_offsets(
+            markers, centres, vertical, settings.foot_flat, name, foot_axis
+        )
     except TrialError as err:
         foot_offsets = {}
         notes.append(f"no static foot offsets for the 3-D model: {err.cause}")

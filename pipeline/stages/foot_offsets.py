@@ -19,7 +19,7 @@ import numpy as np
 from ..errors import TrialError
 from ..model.centres import JointCentres
 from ..model.trial import SIDES
-from .segments_3d import heel_line, tibia_segment, uncorrected_foot
+from .segments_3d import foot_flexion_axis, heel_line, tibia_segment, uncorrected_foot
 
 
 def offsets_to_axis(foot_axes: np.ndarray, long_axis: np.ndarray, side: str) -> np.ndarray:
@@ -38,11 +38,14 @@ def static_foot_offsets(
     vertical: np.ndarray,
     foot_flat: bool = False,
     trial: str = "static",
+    foot_axis: str = "tibia",
 ) -> dict[str, tuple[float, float]]:
     """Per side, (``StaticPlantFlex``, ``StaticRotOff``) in radians from a static trial.
 
     ``foot_flat``: the heel is taken at the toe's height along ``vertical`` (the standing foot
-    is level). Raises TrialError naming a missing marker.
+    is level); ``foot_axis`` the uncorrected foot's flexion axis
+    (:data:`pipeline.stages.segments_3d.FOOT_FLEXION_AXES`). Raises TrialError naming a missing
+    marker.
     """
     out = {}
     for side in SIDES:
@@ -53,7 +56,9 @@ def static_foot_offsets(
         toe, heel = centres.point(f"{side}_toe"), centres.point(f"{side}_heel")
         if not (np.isfinite(toe).any() and np.isfinite(heel).any()):
             raise TrialError(trial, f"no {side.upper()}TOE and {side.upper()}HEE in the static")
-        foot = uncorrected_foot(toe, centres.point(f"{side}_ajc"), tibia.axes)
+        ajc, kjc = centres.point(f"{side}_ajc"), centres.point(f"{side}_kjc")
+        flexion = foot_flexion_axis(foot_axis, tibia.axes, toe, ajc, kjc)
+        foot = uncorrected_foot(toe, ajc, flexion)
         per_frame = offsets_to_axis(foot.axes, heel_line(toe, heel, vertical, foot_flat), side)
         plantar, rotation = np.nanmedian(per_frame, axis=0)
         out[side] = (float(plantar), float(rotation))

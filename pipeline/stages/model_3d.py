@@ -14,6 +14,10 @@ So the session's static gives them, its stored value (``PROCESSING`` or ``.vsk``
 (:mod:`pipeline.stages.foot_offsets`); the motion file's own stored value counts only when the
 session has no usable static (a motion file's copy can come from another calibration of the
 subject). Every value found is reported with its source, the one used first.
+
+Which foot. The uncorrected foot's flexion axis differs between Vicon's programs
+(:data:`pipeline.stages.segments_3d.FOOT_FLEXION_AXES`): a file of Vicon Workstation gets the
+knee–ankle–toe plane, every other the tibia's flexion axis (:func:`foot_flexion_axis_of`).
 """
 
 from __future__ import annotations
@@ -29,7 +33,13 @@ from ..model.centres import Calibration, JointCentres, marker_or_none
 from ..model.segments import SegmentFrame
 from ..model.trial import SIDES, Trial
 from .angles_3d import clinical_angles
-from .segments_3d import FRAME_MARKERS, heel_line, segment_frames, static_foot
+from .segments_3d import (
+    FRAME_MARKERS,
+    foot_flexion_axis,
+    heel_line,
+    segment_frames,
+    static_foot,
+)
 
 #: The foot offsets as subject keys (``{side}_`` prefixed), in the order of a (plantarflexion,
 #: rotation) pair.
@@ -50,6 +60,7 @@ class Model3D:
     angles_deg: dict[str, np.ndarray]
     foot_offsets: dict[str, dict[str, Any]] = field(default_factory=dict)
     tibial_torsion: dict[str, dict[str, Any]] = field(default_factory=dict)
+    foot_flexion_axis: str = "tibia"  # FOOT_FLEXION_AXES, with the reason
     virtual_markers: dict[str, str] = field(default_factory=dict)  # name → source
     missing_markers: dict[str, str] = field(default_factory=dict)  # name → reason (NaN segments)
 
@@ -59,7 +70,11 @@ class Model3D:
 
     def summary(self) -> dict[str, Any]:
         """The ``summary.json`` record of the stage."""
-        out = {"foot_offsets": self.foot_offsets, "tibial_torsion": self.tibial_torsion}
+        out = {
+            "foot_offsets": self.foot_offsets,
+            "tibial_torsion": self.tibial_torsion,
+            "foot_flexion_axis": self.foot_flexion_axis,
+        }
         if self.virtual_markers:
             out["virtual_markers"] = self.virtual_markers
         if self.missing_markers:
@@ -72,6 +87,20 @@ def _stored(subject: Mapping[str, Any], key: str) -> tuple[float, str] | None:
     if item is None or not getattr(item, "value", item):
         return None
     return float(getattr(item, "value", item)), getattr(item, "source", "given")
+
+
+def foot_flexion_axis_of(trial: Trial) -> tuple[str, str]:
+    """The uncorrected foot's flexion axis of Vicon's Plug-in Gait for this trial
+    (:data:`pipeline.stages.segments_3d.FOOT_FLEXION_AXES`) and why: ``"knee_plane"`` for a file
+    of Vicon Workstation (its ``MANUFACTURER`` says so, or its subject values come from a
+    Workstation ``.mp`` file), ``"tibia"`` for any other (Vicon Nexus and Vicon 370 outputs
+    follow it, as does the Reference Guide)."""
+    if "Workstation" in trial.software:
+        return "knee_plane", f"written by {trial.software}"
+    mp = sorted({v.source for v in trial.subject.values() if str(v.source).startswith("mp:")})
+    if mp:
+        return "knee_plane", f"Vicon Workstation subject file {mp[0][3:]}"
+    return "tibia", f"written by {trial.software}" if trial.software else "the default"
 
 
 def foot_offsets(
@@ -150,12 +179,14 @@ def model_3d(
         value, source = stored if stored else (0.0, "none given: 0")
         torsion[side] = {"rad": value, "source": source}
     markers, virtual = frame_markers(trial, calibration)
+    foot_axis, why = foot_flexion_axis_of(trial)
     frames, ankle_tibiae, missing = segment_frames(
         markers,
         centres,
         {side: offsets[side]["used"] for side in SIDES},
         {side: torsion[side]["rad"] for side in SIDES},
         trial.trial_id,
+        foot_axis,
     )
     if not np.isfinite(frames["pelvis"].axes).any():
         raise TrialError(trial.trial_id, "the pelvis frame is never defined")
@@ -170,7 +201,23 @@ def model_3d(
                 trial.axes.vertical,
                 foot_flat,
             )
-            tibia = ankle_tibiae[f"{side}_tibia"]
-            frames[f"{side}_foot"] = static_foot(centres.point(f"{side}_toe"), line, tibia.axes)
+            toe = centres.point(f"{side}_toe")
+            flexion = foot_flexion_axis(
+                foot_axis,
+                ankle_tibiae[f"{side}_tibia"].axes,
+                toe,
+                centres.point(f"{side}_ajc"),
+                centres.point(f"{side}_kjc"),
+            )
+            frames[f"{side}_foot"] = static_foot(toe, line, flexion)
     angles = clinical_angles(frames, ankle_tibiae, trial.axes)
-    return Model3D(centres.time_s, frames, angles, offsets, torsion, virtual, missing)
+    return Model3D(
+        centres.time_s,
+        frames,
+        angles,
+        offsets,
+        torsion,
+        f"{foot_axis} ({why})",
+        virtual,
+        missing,
+    )

@@ -16,11 +16,14 @@ both sides: x anterior, y to the subject's left, z along the segment towards its
   x = y × z. Plug-in Gait's tibial torsion turns the knee's (proximal) tibia frame from the
   ankle's about z: external torsion τ places the ankle axis τ externally of the knee's.
 * **Foot** — origin at the TOE marker (Vicon's ``LFOO`` bone output is not: it keeps the AJC at
-  a fixed point of the foot frame); the *uncorrected* foot has z TOE → AJC, x = y_tibia × z
-  (≈ up), y = z × x; Plug-in Gait then turns it by the static offsets, first about y by the
+  a fixed point of the foot frame); the *uncorrected* foot has z TOE → AJC, x = f × z (≈ up),
+  y = z × x, with f the foot's flexion axis (:data:`FOOT_FLEXION_AXES`): the ankle's tibia's y in
+  Vicon Nexus (and Vicon 370), the normal of the plane of the KJC, AJC and TOE in Vicon
+  Workstation; Plug-in Gait then turns it by the static offsets, first about y by the
   plantarflexion offset (``StaticPlantFlex``), then about the new x by the rotation offset
   (``StaticRotOff``, mirrored on the right), so that the neutral standing foot has the long
-  axis of the heel → toe line (:mod:`pipeline.stages.foot_offsets`).
+  axis of the heel → toe line (:mod:`pipeline.stages.foot_offsets`). The corrected foot is
+  Vicon's ``*TO*`` bone output.
 """
 
 from __future__ import annotations
@@ -123,10 +126,27 @@ def proximal_tibia(tibia: SegmentFrame, side: str, tibial_torsion_rad: float) ->
     return SegmentFrame(origin=tibia.origin, axes=rotate_about(tibia.axes, 2, back))
 
 
-def uncorrected_foot(toe: np.ndarray, ajc: np.ndarray, tibia_axes: np.ndarray) -> SegmentFrame:
-    """Plug-in Gait's uncorrected foot: origin TOE, z TOE → AJC, x = y_tibia × z, y = z × x."""
+#: The uncorrected foot's flexion axis, by the Vicon program whose Plug-in Gait the trial
+#: follows: ``"tibia"`` the ankle's tibia's y (Vicon Nexus, Vicon 370; the Reference Guide),
+#: ``"knee_plane"`` perpendicular to the plane of the knee centre, ankle centre and TOE, to the
+#: left (Vicon Workstation; the foot's plane of Kadaba et al. 1990).
+FOOT_FLEXION_AXES = ("tibia", "knee_plane")
+
+
+def foot_flexion_axis(
+    kind: str, tibia_axes: np.ndarray, toe: np.ndarray, ajc: np.ndarray, kjc: np.ndarray
+) -> np.ndarray:
+    """The uncorrected foot's flexion axis (T, 3) of :data:`FOOT_FLEXION_AXES` ``kind``."""
+    if kind == "knee_plane":
+        return unit(np.cross(ajc - toe, kjc - ajc))
+    return tibia_axes[..., 1]
+
+
+def uncorrected_foot(toe: np.ndarray, ajc: np.ndarray, flexion_axis: np.ndarray) -> SegmentFrame:
+    """Plug-in Gait's uncorrected foot: origin TOE, z TOE → AJC, x = f × z with f the flexion
+    axis (:func:`foot_flexion_axis`), y = z × x."""
     z = unit(ajc - toe)
-    x = unit(np.cross(tibia_axes[..., 1], z))
+    x = unit(np.cross(flexion_axis, z))
     return SegmentFrame(origin=toe, axes=np.stack([x, np.cross(z, x), z], axis=-1))
 
 
@@ -141,10 +161,10 @@ def heel_line(
     return unit(to_heel)
 
 
-def static_foot(toe: np.ndarray, long_axis: np.ndarray, tibia_axes: np.ndarray) -> SegmentFrame:
+def static_foot(toe: np.ndarray, long_axis: np.ndarray, flexion_axis: np.ndarray) -> SegmentFrame:
     """The foot of a static trial as Plug-in Gait outputs it there: the uncorrected foot's
-    construction with the heel line (:func:`heel_line`) as z."""
-    return uncorrected_foot(toe, toe + long_axis, tibia_axes)
+    construction, with its flexion axis, and the heel line (:func:`heel_line`) as z."""
+    return uncorrected_foot(toe, toe + long_axis, flexion_axis)
 
 
 def corrected_foot(
@@ -174,6 +194,7 @@ def segment_frames(
     foot_offsets_rad: Mapping[str, tuple[float, float]],
     tibial_torsion_rad: Mapping[str, float],
     trial: str = "trial",
+    foot_axis: str = "tibia",
 ) -> tuple[dict[str, SegmentFrame], dict[str, SegmentFrame], dict[str, str]]:
     """The model's segments (:data:`pipeline.model.segments.SEGMENTS_3D`; the tibia is the
     knee's, Vicon's ``RTI*`` bone), the ankles' tibia frames (``r_tibia``, ``l_tibia``: the
@@ -181,7 +202,8 @@ def segment_frames(
     missing (name → reason; the segments they define are NaN, and the foot with its tibia).
 
     ``foot_offsets_rad[side]`` is (plantarflexion, rotation) offset; ``tibial_torsion_rad[side]``
-    the torsion. Raises TrialError without the pelvis markers.
+    the torsion; ``foot_axis`` the foot's flexion axis (:data:`FOOT_FLEXION_AXES`). Raises
+    TrialError without the pelvis markers.
     """
     missing: dict[str, str] = {}
     frames = {"pelvis": pelvis_segment(markers, centres, trial)}
@@ -193,7 +215,8 @@ def segment_frames(
         frames[f"{side}_tibia"] = proximal_tibia(tibia, side, tibial_torsion_rad[side])
         ankle_tibiae[f"{side}_tibia"] = tibia
         toe = _marker(markers, side.upper() + FRAME_MARKERS["foot"], n, missing)
-        foot = uncorrected_foot(toe, centres.point(f"{side}_ajc"), tibia.axes)
+        ajc, kjc = centres.point(f"{side}_ajc"), centres.point(f"{side}_kjc")
+        foot = uncorrected_foot(toe, ajc, foot_flexion_axis(foot_axis, tibia.axes, toe, ajc, kjc))
         frames[f"{side}_foot"] = corrected_foot(foot, side, *foot_offsets_rad[side])
     frames = {name: _defined(frame) for name, frame in frames.items()}
     return frames, {name: _defined(frame) for name, frame in ankle_tibiae.items()}, missing
