@@ -477,6 +477,29 @@ def test_the_opensim_trial_gets_the_3d_model_from_virtual_markers() -> None:
             assert r >= 0.95, (coordinate, r)
 
 
+def test_every_plug_in_gait_angle_is_read_in_the_unit_of_its_program() -> None:
+    """Convention (Vicon's files): Nexus writes all of Plug-in Gait's angle parameters in
+    radians, the foot offsets (which the Nexus angle tests above reproduce Vicon's outputs with)
+    as the thigh and shank rotations and the tibial torsion (its .vsk gives them one
+    ``QUANTITY="angle"``; the shared Nexus files store 0 for the last three, so a value is set
+    here); Workstation in degrees (sample 09's .mp: torsion −26, the value that gives Vicon's
+    tibia bones in the torsion test above)."""
+    from pipeline.io.c3d import read_c3d
+    from pipeline.io.vsk import subject_values_from_vicon
+
+    path = shared_path("btkdata", "PiG", "PiG_Motion-FlatFoot-Full.c3d")
+    processing = dict(read_c3d(path).parameters["PROCESSING"])
+    processing.update(RTibialTorsion=[0.35], LThighRotation=[-0.1], RShankRotation=[0.2])
+    nexus = subject_values_from_vicon(processing, angles_in_radians=True)
+    assert nexus["r_static_plantar_flexion_rad"] == pytest.approx(0.16275, abs=1e-5)
+    assert nexus["r_tibial_torsion_rad"] == pytest.approx(0.35)
+    assert nexus["l_thigh_rotation_rad"] == pytest.approx(-0.1)
+    assert nexus["r_shank_rotation_rad"] == pytest.approx(0.2)
+    workstation, _, _ = sample09()
+    torsion = workstation.subject["r_tibial_torsion_rad"]
+    assert torsion.source == "mp:42798.mp" and torsion.value == pytest.approx(np.radians(-26.0))
+
+
 def test_foot_offsets_read_in_the_unit_each_vicon_program_writes() -> None:
     """Vicon reference (the files' own values, which the angle tests above reproduce Vicon's
     outputs with): Nexus's PROCESSING holds the offsets in radians (PiG_Motion-FlatFoot-Full:

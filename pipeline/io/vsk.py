@@ -34,16 +34,17 @@ _VICON_NAMES: tuple[tuple[str, str, bool, float], ...] = (
     ("ankle_width_m", "AnkleWidth", True, 1e-3),
     ("marker_diameter_m", "MarkerDiameter", False, 1e-3),
 )
-#: Plug-in Gait rotation offsets (degrees in Vicon files, any sign; 0 = no offset) → radians.
+#: Plug-in Gait's angle parameters (any sign; 0 = no offset) → radians: the rotation offsets of
+#: the thigh and shank, the tibial torsion, and the foot's static offsets Plug-in Gait computes on
+#: the static (METHODS §17). Vicon Nexus writes every one in radians (``.vsk``, where they share
+#: ``QUANTITY="angle"`` with the orientations of its kinematic template, and its C3D
+#: ``PROCESSING``), Workstation in degrees (``.mp``, its C3D ``PROCESSING``), as the shared files
+#: show (StaticPlantFlex: Nexus ≈ 0.16, Workstation 13.6 and −0.66; TibialTorsion in sample 09's
+#: .mp −26, the value that gives Vicon's tibia bones).
 _VICON_ANGLES: tuple[tuple[str, str], ...] = (
     ("thigh_rotation_rad", "ThighRotation"),
     ("shank_rotation_rad", "ShankRotation"),
     ("tibial_torsion_rad", "TibialTorsion"),
-)
-#: The foot's static offsets Plug-in Gait computes on the static (METHODS §17): Vicon Nexus
-#: writes them in radians (``.vsk``, its C3D ``PROCESSING``), Workstation in degrees (``.mp``, its
-#: C3D ``PROCESSING``), as the shared files show (Nexus ≈ 0.16, Workstation 13.6 and −0.66).
-_VICON_OFFSETS: tuple[tuple[str, str], ...] = (
     ("static_plantar_flexion_rad", "StaticPlantFlex"),
     ("static_rotation_offset_rad", "StaticRotOff"),
 )
@@ -118,7 +119,7 @@ def _number(value: Any) -> float | None:
 
 
 def subject_values_from_vicon(
-    params: Mapping[str, Any], offsets_in_radians: bool = False
+    params: Mapping[str, Any], angles_in_radians: bool = False
 ) -> dict[str, float]:
     """Vicon subject measurements (``.vsk``, ``.mp`` or C3D ``PROCESSING``) as SI values.
 
@@ -128,12 +129,12 @@ def subject_values_from_vicon(
     Names match case-insensitively and without spaces (``Marker Diameter``); a side value
     (``LLegLength`` or ``LeftLegLength``) wins over a value for both sides (``LegLength``).
     Millimetres become metres. A value of 0 (or below) means "not measured" and is left out.
-    The Plug-in Gait ``ThighRotation``/``ShankRotation``/``TibialTorsion`` offsets (degrees,
-    either sign) become ``{side}_thigh_rotation_rad``, ``{side}_shank_rotation_rad`` and
+    The Plug-in Gait ``ThighRotation``/``ShankRotation``/``TibialTorsion`` offsets (either
+    sign) become ``{side}_thigh_rotation_rad``, ``{side}_shank_rotation_rad`` and
     ``{side}_tibial_torsion_rad``; the foot's ``StaticPlantFlex``/``StaticRotOff`` become
-    ``{side}_static_plantar_flexion_rad`` and ``{side}_static_rotation_offset_rad``
-    (radians when ``offsets_in_radians``, the files of Vicon Nexus; degrees otherwise,
-    :data:`_VICON_OFFSETS`). A 0 is "not given" and is left out.
+    ``{side}_static_plantar_flexion_rad`` and ``{side}_static_rotation_offset_rad``; each read
+    in radians when ``angles_in_radians`` (the files of Vicon Nexus), in degrees otherwise
+    (:data:`_VICON_ANGLES`). A 0 is "not given" and is left out.
     """
     by_key: dict[str, float] = {}
     for name, raw in params.items():
@@ -159,13 +160,12 @@ def subject_values_from_vicon(
             value = first(*(prefix + base for prefix in prefixes), base)
             if value is not None:
                 values[f"{side}_{key}"] = value * scale
-    for key, base in (*_VICON_ANGLES, *_VICON_OFFSETS):
+    for key, base in _VICON_ANGLES:
         for side, prefixes in _SIDE_PREFIXES.items():
             found = [by_key.get(_name_key(p + base)) for p in prefixes] + [
                 by_key.get(_name_key(base))
             ]
             angle = next((v for v in found if v is not None), None)
             if angle:  # 0 means no offset: nothing to record
-                in_radians = offsets_in_radians and (key, base) in _VICON_OFFSETS
-                values[f"{side}_{key}"] = float(angle if in_radians else np.radians(angle))
+                values[f"{side}_{key}"] = float(angle if angles_in_radians else np.radians(angle))
     return values
