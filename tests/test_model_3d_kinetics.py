@@ -162,6 +162,30 @@ def test_without_the_3d_model_the_kinetics_are_skipped_with_the_reason() -> None
     assert "dynamics_3d" not in result.tables and "dynamics" in result.tables
 
 
+def test_summary_csv_lists_the_3d_kinetics_skip_in_the_users_terms() -> None:
+    """Convention (DESIGN §4, summary.csv ``skipped``): where the 3-D model ran and its kinetics
+    did not, the column names them with the reason; not again when the planar dynamics were
+    skipped for the same reason, nor when the 3-D model itself was skipped (listed already)."""
+    from test_joints import pig_trial
+
+    from pipeline.model.results import StageResults
+    from pipeline.report.write import key_results
+
+    trial = pig_trial(shared_path("btkdata", "PiG", "PiG_Motion-FlatFoot-Full.c3d"), 0.016)
+    why = "no force-plate contact: the 3-D kinetics need measured ground reactions"
+    kinetics = {"status": "skipped", "reason": why}
+
+    def skipped(model_3d: dict, dynamics: dict) -> str:
+        stages = {"model_3d": model_3d, "dynamics": {**dynamics, "kinetics_3d": kinetics}}
+        return key_results(StageResults(trial=trial, stages=stages))["skipped"]
+
+    ok = {"status": "ok"}
+    assert skipped(ok, ok) == f"3-D kinetics: {why}"
+    assert skipped(ok, {"status": "skipped", "reason": why}) == f"dynamics: {why}"
+    not_run = {"status": "skipped", "reason": "no RKNE marker"}
+    assert skipped(not_run, ok) == "model_3d: no RKNE marker"
+
+
 @pytest.mark.shared
 @pytest.mark.xfail(
     strict=True,

@@ -91,6 +91,21 @@ def write_outputs(folder: Path, results: Any, outputs: list[str]) -> None:
     TrialOutputs(results).write(folder, outputs)
 
 
+def _skipped_outputs(results: Any) -> dict[str, str]:
+    """The skipped stages and, where the 3-D model ran but its kinetics did not (a record
+    inside the dynamics stage's) for another reason than the dynamics', the 3-D kinetics."""
+    skipped = dict(results.skipped())
+    dynamics = results.stages.get("dynamics", {})
+    kinetics_3d = dynamics.get("kinetics_3d", {})
+    if (
+        results.stages.get("model_3d", {}).get("status") == "ok"
+        and kinetics_3d.get("status") == "skipped"
+        and kinetics_3d.get("reason") != skipped.get("dynamics")
+    ):
+        skipped["3-D kinetics"] = kinetics_3d.get("reason", "")
+    return skipped
+
+
 def key_results(results: Any) -> dict[str, Any]:
     """The columns of ``OUT/summary.csv`` for one trial besides its status and cause."""
     trial = results.trial
@@ -99,7 +114,7 @@ def key_results(results: Any) -> dict[str, Any]:
         "markers": len(trial.markers),
         "plates": len(trial.plates),
         "events": len(trial.events_used),
-        "skipped": "; ".join(f"{n}: {why}" for n, why in results.skipped().items()),
+        "skipped": "; ".join(f"{n}: {why}" for n, why in _skipped_outputs(results).items()),
         "stages_run": ";".join(results.ran()),
         "task": "" if results.task is None else results.task.task,
     }
