@@ -249,7 +249,8 @@ def test_opensim_walk_sagittal_moments_of_our_frames_follow_opensim(tmp_path) ->
 
 def test_3d_figure_draws_moment_rows_over_the_corridors_the_file_has(monkeypatch) -> None:
     """Convention (METHODS §18, Schwartz 2008's rows): the report's 3-D figure gets a row per
-    joint moment when the cycles have them, in the three planes; the sagittal moments, the
+    joint moment when the cycles have them, in the three planes, and a row of the hip, knee and
+    ankle powers; the sagittal moments, the
     frontal and transverse angles and the foot progression are drawn over a corridor, the
     frontal and transverse moments (absent from the normative file) without; without the 3-D
     kinetics the figure has the angle rows only."""
@@ -294,6 +295,13 @@ def test_3d_figure_draws_moment_rows_over_the_corridors_the_file_has(monkeypatch
     monkeypatch.setattr(plots, "_cached", recording)
     plots.cycle_3d_figure(angles_only, {"r": 60.0, "l": 60.0}, "Free")
     assert drawn == [("pelvis", "hip", "knee", "ankle")]
+    plots.cycle_3d_figure(normalised, {"r": 60.0, "l": 60.0}, "Free")
+    assert drawn[-1][-1] == "power"  # the powers' row under the moments'
+    power = rows.index("power")
+    assert [figure.panels[power, c] for c in range(3)] == [
+        f"{joint}_power_3d_W_kg" for joint in ("hip", "knee", "ankle")
+    ]
+    assert figure.back_axes[power, 0].get_title() == "hip power (3-D)"
 
 
 def test_recording_draws_the_3d_moments_as_vectors_at_the_joints(tmp_path) -> None:

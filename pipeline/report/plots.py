@@ -107,7 +107,18 @@ CYCLE_MOMENT_ROWS_3D = {
     )
     for joint in JOINTS
 }
-CYCLE_ROWS_3D |= CYCLE_MOMENT_ROWS_3D
+#: And a row of the joints' total powers (Plug-in Gait's ``*Power`` Z, W/kg as ``cycles_3d.csv``):
+#: hip, knee and ankle in the three columns, each panel titled by its joint
+#: (:data:`PANEL_TITLES`).
+CYCLE_POWER_ROW_3D = {
+    "power": (
+        {plane: f"{joint}_power_3d_W_kg" for plane, joint in zip(PLANES, JOINTS, strict=True)},
+        "power (W/kg)",
+    )
+}
+CYCLE_ROWS_3D |= CYCLE_MOMENT_ROWS_3D | CYCLE_POWER_ROW_3D
+#: Panels titled otherwise than "column row".
+PANEL_TITLES = {f"{joint}_power_3d_W_kg": f"{joint} power (3-D)" for joint in JOINTS}
 #: The cycle figures' grids: rows (variable per column, axis label) and columns.
 CYCLE_LAYOUTS = {"planar": (CYCLE_ROWS, CYCLE_COLUMNS), "3d": (CYCLE_ROWS_3D, PLANES)}
 #: Its panels' y ranges and tick steps: the sagittal ones as the planar figure's, the others
@@ -125,6 +136,7 @@ CYCLE_SCALES |= {
     "knee_moment_y_Nm_kg": (-0.5, 1.0, 0.5),
     "ankle_moment_y_Nm_kg": (-0.5, 0.5, 0.25),
     **{f"{j}_moment_z_Nm_kg": (-0.5, 0.5, 0.25) for j in JOINTS},
+    **{f"{j}_power_3d_W_kg": CYCLE_SCALES[f"{j}_power_W_kg"] for j in JOINTS},
 }
 
 #: SVG with its text left as text (the browser sets it: no glyphs rendered or stored) and
@@ -352,7 +364,7 @@ class _CycleFigure(_LayeredFigure):
         row, column = self.rows[r], self.columns[c]
         _style(
             ax,
-            "pelvic tilt" if column == "pelvis" else f"{column} {row}",
+            PANEL_TITLES.get(variable, "pelvic tilt" if column == "pelvis" else f"{column} {row}"),
             self.table[row][1] if first else None,
             "% gait cycle" if last else None,
         )
@@ -670,11 +682,12 @@ def cycle_3d_figure(
 ) -> str:
     """The 3-D model's angles over the gait cycle (DESIGN §7): pelvis, hip, knee and ankle in
     the three planes (:data:`CYCLE_ROWS_3D`), and with its kinetics the joint moments
-    (:data:`CYCLE_MOMENT_ROWS_3D`), mean ± SD per side, over the normative corridors of the
-    variables the normative data holds (Schwartz 2008: the angles, the sagittal moments), as
-    :func:`cycle_figure`."""
+    (:data:`CYCLE_MOMENT_ROWS_3D`) and powers (:data:`CYCLE_POWER_ROW_3D`), mean ± SD per side,
+    over the normative corridors of the variables the normative data holds (Schwartz 2008: the
+    angles, the sagittal moments), as :func:`cycle_figure`."""
     moments = any("hip_moment_x_Nm_kg" in curves for curves in normalised.values())
-    rows = tuple(r for r in CYCLE_ROWS_3D if moments or r not in CYCLE_MOMENT_ROWS_3D)
+    kinetics = CYCLE_MOMENT_ROWS_3D | CYCLE_POWER_ROW_3D
+    rows = tuple(r for r in CYCLE_ROWS_3D if moments or r not in kinetics)
     figure = _cached(_CycleFigure, rows, speed_class, "3d")
     return figure.draw(normalised, stance_percent)
 
