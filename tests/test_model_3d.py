@@ -19,7 +19,7 @@ from pipeline.model.trial import Trial
 from pipeline.stages import joints
 from pipeline.stages.angles_3d import cardan_yxz, clinical_angles, foot_progress_angles
 from pipeline.stages.foot_offsets import static_foot_offsets
-from pipeline.stages.model_3d import Model3D, foot_flexion_axis_of, model_3d
+from pipeline.stages.model_3d import Model3D, model_3d
 from pipeline.stages.segments_3d import rotate_about
 
 #: Each PiG file with its static (None: the session has none of the same subject) and the marker
@@ -324,11 +324,11 @@ def test_tibial_torsion_gives_vicons_tibia_and_knee_angles_on_sample09() -> None
 def test_ankle_angles_match_vicon_on_sample09() -> None:
     """Vicon reference (sample 09, Workstation 4.4, tibial torsion −26° / −19°): each ankle and
     foot progression component within 0.5° RMS. The ankle's Cardan is the foot corrected by the
-    static offsets in the ankle's (torsioned, malleolar) tibia; Workstation's uncorrected foot
-    takes its flexion axis from the knee–ankle–toe plane (with the tibia's, Nexus's, the ankle's
-    y component was 1.73° R / 1.93° L RMS off)."""
+    static offsets in the ankle's (torsioned, malleolar) tibia; with a torsion the uncorrected
+    foot takes its flexion axis from the knee–ankle–toe plane (with the tibia's, as without
+    torsion, the ankle's y component was 1.73° R / 1.93° L RMS off)."""
     trial, model, vicon = sample09()
-    assert model.foot_flexion_axis.startswith("knee_plane (Vicon Workstation subject file")
+    assert model.foot_flexion_axis == {"r": "knee_plane", "l": "knee_plane"}
     figures = angle_errors_deg(trial, model, vicon)
     foot = {k: v for k, v in figures.items() if "Ankle" in k or "Foot" in k}
     assert max(foot.values()) <= ANGLE_TARGET_DEG, foot
@@ -339,23 +339,36 @@ def test_the_corrected_foot_is_vicons_toe_bone_on_sample09() -> None:
     offsets of 42798.mp, within 0.5° of Vicon's ``*TO*`` bone at every frame, each axis."""
     _, model, vicon = sample09()
     for side in "rl":
-        errors = axis_errors_deg(
-            model.segments[f"{side}_foot"], vicon_frame(vicon, f"{side.upper()}TO")
-        )
+        bone = vicon_frame(vicon, f"{side.upper()}TO")
+        errors = axis_errors_deg(model.segments[f"{side}_foot"], bone)
         assert np.nanmax(errors) <= ANGLE_TARGET_DEG, (side, np.nanmax(errors, axis=0))
 
 
-def test_the_foot_flexion_axis_follows_the_program_that_wrote_the_file() -> None:
-    """Convention (Vicon's programs, as their stored outputs show): a Nexus file's feet use the
-    tibia's flexion axis, a file of Vicon Workstation the knee–ankle–toe plane, named in the
-    stage's record; a file of unknown origin gets the tibia's (the Reference Guide's)."""
-    trial, model, _ = pig_model("PiG_Motion-FlatFoot-Full.c3d")
-    assert model.foot_flexion_axis == "tibia (written by Vicon Nexus)"
-    assert foot_flexion_axis_of(Trial(**{**trial.__dict__, "software": "Vicon Workstation"})) == (
-        "knee_plane",
-        "written by Vicon Workstation",
-    )
-    assert foot_flexion_axis_of(Trial(**{**trial.__dict__, "software": ""}))[0] == "tibia"
+def test_without_torsion_the_foot_takes_the_tibias_flexion_axis_on_sample03() -> None:
+    """Vicon reference (c3d.org sample 03, Plug-in Gait of 2000, no tibial torsion; its RTO/LTO
+    bones): Vicon's corrected foot is the uncorrected foot on the tibia's flexion axis turned by
+    two constant offsets: built from Vicon's own AJC (``*TIO``) and tibia bone, our foot differs
+    from the bone by a rotation whose spread over the trial is within 0.5°, and on the
+    knee–ankle–toe plane it is not: with sample 09 (the same Vicon C3D groups, with torsion) the
+    rule follows the torsion, not the program."""
+    from scipy.spatial.transform import Rotation
+
+    from pipeline.stages.segments_3d import foot_flexion_axis, uncorrected_foot
+
+    path = shared_path("c3d_org_samples", "sample_03", "gait-pig.c3d")
+    trial = pig_trial(path, 0.025)
+    vicon = {label.split(":")[-1]: xyz for label, xyz in vicon_points(path).items()}
+    for side in "rl":
+        s = side.upper()
+        toe, ajc, kjc = trial.markers[s + "TOE"], vicon[s + "TIO"], vicon[s + "FEO"]
+        tibia, bone = vicon_frame(vicon, s + "TI").axes, vicon_frame(vicon, s + "TO").axes
+        spread = {}
+        for kind in ("tibia", "knee_plane"):
+            foot = uncorrected_foot(toe, ajc, foot_flexion_axis(kind, tibia, toe, ajc, kjc))
+            relative = np.einsum("tji,tjk->tik", foot.axes, bone)
+            relative = relative[np.isfinite(relative).all(axis=(1, 2))]
+            spread[kind] = np.degrees(Rotation.from_matrix(relative).as_rotvec()).std(axis=0).max()
+        assert spread["tibia"] <= ANGLE_TARGET_DEG < spread["knee_plane"], (side, spread)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -162,7 +162,6 @@ class Trial:
     quality: QualityLog = field(default_factory=QualityLog)
     is_static: bool = False
     filled: dict[str, np.ndarray] = field(default_factory=dict)  # name → (T,) bool, gap-filled
-    software: str = ""  # the program that wrote the file (C3D MANUFACTURER:SOFTWARE), "" unknown
 
     @property
     def n_frames(self) -> int:

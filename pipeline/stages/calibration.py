@@ -236,7 +236,8 @@ def calibrate(static: Trial, settings: JointsSettings, gravity_m_s2: float) -> C
     values = static_values(markers, centres, kin, points, name)
     values["floor"] = floor_how
     try:
-        foot_axis, _ = foot_flexion_axis_of(static)
+        torsion = {side: as_float(static.subject, f"{side}_tibial_torsion_rad") for side in SIDES}
+        foot_axis = {side: foot_flexion_axis_of(torsion[side] or 0.0) for side in SIDES}
         foot_offsets = static_foot_offsets(
             markers, centres, vertical, settings.foot_flat, name, foot_axis
         )

@@ -38,14 +38,14 @@ def static_foot_offsets(
     vertical: np.ndarray,
     foot_flat: bool = False,
     trial: str = "static",
-    foot_axis: str = "tibia",
+    foot_axis: Mapping[str, str] | None = None,
 ) -> dict[str, tuple[float, float]]:
     """Per side, (``StaticPlantFlex``, ``StaticRotOff``) in radians from a static trial.
 
     ``foot_flat``: the heel is taken at the toe's height along ``vertical`` (the standing foot
-    is level); ``foot_axis`` the uncorrected foot's flexion axis
-    (:data:`pipeline.stages.segments_3d.FOOT_FLEXION_AXES`). Raises TrialError naming a missing
-    marker.
+    is level); ``foot_axis[side]`` the uncorrected foot's flexion axis
+    (:data:`pipeline.stages.segments_3d.FOOT_FLEXION_AXES`, the tibia's when not given). Raises
+    TrialError naming a missing marker.
     """
     out = {}
     for side in SIDES:
@@ -57,7 +57,8 @@ def static_foot_offsets(
         if not (np.isfinite(toe).any() and np.isfinite(heel).any()):
             raise TrialError(trial, f"no {side.upper()}TOE and {side.upper()}HEE in the static")
         ajc, kjc = centres.point(f"{side}_ajc"), centres.point(f"{side}_kjc")
-        flexion = foot_flexion_axis(foot_axis, tibia.axes, toe, ajc, kjc)
+        kind = "tibia" if foot_axis is None else foot_axis[side]
+        flexion = foot_flexion_axis(kind, tibia.axes, toe, ajc, kjc)
         foot = uncorrected_foot(toe, ajc, flexion)
         per_frame = offsets_to_axis(foot.axes, heel_line(toe, heel, vertical, foot_flat), side)
         plantar, rotation = np.nanmedian(per_frame, axis=0)

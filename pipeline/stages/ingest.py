@@ -126,19 +126,13 @@ def _subject_layers(
             (f"vsk:{vsk_path.name}", vsk.subject_values_from_vicon(vsk.read_vsk(vsk_path), True))
         )
     if c3d is not None and c3d.parameters.get("PROCESSING"):
-        values = vsk.subject_values_from_vicon(
-            c3d.parameters["PROCESSING"], "Nexus" in _software(c3d)
-        )
+        software = " ".join(map(str, c3d.param("MANUFACTURER", "SOFTWARE", []) or []))
+        values = vsk.subject_values_from_vicon(c3d.parameters["PROCESSING"], "Nexus" in software)
         if values:
             layers.append(("c3d:PROCESSING", values))
     for mp_path in sorted(path.parent.glob("*.mp")):
         layers.append((f"mp:{mp_path.name}", vsk.subject_values_from_vicon(vsk.read_mp(mp_path))))
     return layers
-
-
-def _software(c3d: C3DFile) -> str:
-    """The program that wrote the file (C3D ``MANUFACTURER:SOFTWARE``), "" when not stated."""
-    return " ".join(map(str, c3d.param("MANUFACTURER", "SOFTWARE", []) or [])).strip()
 
 
 def _given_subject(
@@ -346,7 +340,7 @@ def _load_c3d(path: Path, settings: Settings, session_dir: Path, is_static: bool
     by_source: dict[str, list[GaitEvent]] = {"file": file_events}
     if not is_static:
         by_source["plate"] = sorted(plate_events, key=lambda e: e.time_s)  # as plate_events sorts
-    trial = _assemble(
+    return _assemble(
         path,
         [path],
         session_dir,
@@ -360,8 +354,6 @@ def _load_c3d(path: Path, settings: Settings, session_dir: Path, is_static: bool
         plates,
         feet,
     )
-    trial.software = _software(c3d)
-    return trial
 
 
 def _grf_mot_for(trc: Path) -> Path | None:

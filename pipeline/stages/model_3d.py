@@ -15,9 +15,9 @@ So the session's static gives them, its stored value (``PROCESSING`` or ``.vsk``
 session has no usable static (a motion file's copy can come from another calibration of the
 subject). Every value found is reported with its source, the one used first.
 
-Which foot. The uncorrected foot's flexion axis differs between Vicon's programs
-(:data:`pipeline.stages.segments_3d.FOOT_FLEXION_AXES`): a file of Vicon Workstation gets the
-knee–ankle–toe plane, every other the tibia's flexion axis (:func:`foot_flexion_axis_of`).
+Which foot. The uncorrected foot's flexion axis is the tibia's where the side has no tibial
+torsion, the normal of the knee–ankle–toe plane where it has one
+(:data:`pipeline.stages.segments_3d.FOOT_FLEXION_AXES`, :func:`foot_flexion_axis_of`).
 """
 
 from __future__ import annotations
@@ -60,7 +60,7 @@ class Model3D:
     angles_deg: dict[str, np.ndarray]
     foot_offsets: dict[str, dict[str, Any]] = field(default_factory=dict)
     tibial_torsion: dict[str, dict[str, Any]] = field(default_factory=dict)
-    foot_flexion_axis: str = "tibia"  # FOOT_FLEXION_AXES, with the reason
+    foot_flexion_axis: dict[str, str] = field(default_factory=dict)  # side → FOOT_FLEXION_AXES
     virtual_markers: dict[str, str] = field(default_factory=dict)  # name → source
     missing_markers: dict[str, str] = field(default_factory=dict)  # name → reason (NaN segments)
 
@@ -89,18 +89,12 @@ def _stored(subject: Mapping[str, Any], key: str) -> tuple[float, str] | None:
     return float(getattr(item, "value", item)), getattr(item, "source", "given")
 
 
-def foot_flexion_axis_of(trial: Trial) -> tuple[str, str]:
-    """The uncorrected foot's flexion axis of Vicon's Plug-in Gait for this trial
-    (:data:`pipeline.stages.segments_3d.FOOT_FLEXION_AXES`) and why: ``"knee_plane"`` for a file
-    of Vicon Workstation (its ``MANUFACTURER`` says so, or its subject values come from a
-    Workstation ``.mp`` file), ``"tibia"`` for any other (Vicon Nexus and Vicon 370 outputs
-    follow it, as does the Reference Guide)."""
-    if "Workstation" in trial.software:
-        return "knee_plane", f"written by {trial.software}"
-    mp = sorted({v.source for v in trial.subject.values() if str(v.source).startswith("mp:")})
-    if mp:
-        return "knee_plane", f"Vicon Workstation subject file {mp[0][3:]}"
-    return "tibia", f"written by {trial.software}" if trial.software else "the default"
+def foot_flexion_axis_of(tibial_torsion_rad: float) -> str:
+    """The uncorrected foot's flexion axis of Vicon's Plug-in Gait for a side with this tibial
+    torsion (:data:`pipeline.stages.segments_3d.FOOT_FLEXION_AXES`): the tibia's without
+    torsion, the knee–ankle–toe plane with it (where the ankle's and the knee's tibia differ,
+    Vicon's outputs use neither)."""
+    return "knee_plane" if tibial_torsion_rad else "tibia"
 
 
 def foot_offsets(
@@ -179,7 +173,7 @@ def model_3d(
         value, source = stored if stored else (0.0, "none given: 0")
         torsion[side] = {"rad": value, "source": source}
     markers, virtual = frame_markers(trial, calibration)
-    foot_axis, why = foot_flexion_axis_of(trial)
+    foot_axis = {side: foot_flexion_axis_of(torsion[side]["rad"]) for side in SIDES}
     frames, ankle_tibiae, missing = segment_frames(
         markers,
         centres,
@@ -203,7 +197,7 @@ def model_3d(
             )
             toe = centres.point(f"{side}_toe")
             flexion = foot_flexion_axis(
-                foot_axis,
+                foot_axis[side],
                 ankle_tibiae[f"{side}_tibia"].axes,
                 toe,
                 centres.point(f"{side}_ajc"),
@@ -217,7 +211,7 @@ def model_3d(
         angles,
         offsets,
         torsion,
-        f"{foot_axis} ({why})",
+        foot_axis,
         virtual,
         missing,
     )

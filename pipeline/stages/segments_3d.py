@@ -17,9 +17,9 @@ both sides: x anterior, y to the subject's left, z along the segment towards its
   ankle's about z: external torsion τ places the ankle axis τ externally of the knee's.
 * **Foot** — origin at the TOE marker (Vicon's ``LFOO`` bone output is not: it keeps the AJC at
   a fixed point of the foot frame); the *uncorrected* foot has z TOE → AJC, x = f × z (≈ up),
-  y = z × x, with f the foot's flexion axis (:data:`FOOT_FLEXION_AXES`): the ankle's tibia's y in
-  Vicon Nexus (and Vicon 370), the normal of the plane of the KJC, AJC and TOE in Vicon
-  Workstation; Plug-in Gait then turns it by the static offsets, first about y by the
+  y = z × x, with f the foot's flexion axis (:data:`FOOT_FLEXION_AXES`): the ankle's tibia's y
+  without tibial torsion, the normal of the plane of the KJC, AJC and TOE with it; Plug-in Gait
+  then turns it by the static offsets, first about y by the
   plantarflexion offset (``StaticPlantFlex``), then about the new x by the rotation offset
   (``StaticRotOff``, mirrored on the right), so that the neutral standing foot has the long
   axis of the heel → toe line (:mod:`pipeline.stages.foot_offsets`). The corrected foot is
@@ -126,10 +126,9 @@ def proximal_tibia(tibia: SegmentFrame, side: str, tibial_torsion_rad: float) ->
     return SegmentFrame(origin=tibia.origin, axes=rotate_about(tibia.axes, 2, back))
 
 
-#: The uncorrected foot's flexion axis, by the Vicon program whose Plug-in Gait the trial
-#: follows: ``"tibia"`` the ankle's tibia's y (Vicon Nexus, Vicon 370; the Reference Guide),
-#: ``"knee_plane"`` perpendicular to the plane of the knee centre, ankle centre and TOE, to the
-#: left (Vicon Workstation; the foot's plane of Kadaba et al. 1990).
+#: The uncorrected foot's flexion axis: ``"tibia"`` the ankle's tibia's y (the Reference
+#: Guide's; Vicon's outputs without tibial torsion), ``"knee_plane"`` perpendicular to the plane of
+#: the knee centre, ankle centre and TOE, to the left (Vicon's outputs with a tibial torsion).
 FOOT_FLEXION_AXES = ("tibia", "knee_plane")
 
 
@@ -194,7 +193,7 @@ def segment_frames(
     foot_offsets_rad: Mapping[str, tuple[float, float]],
     tibial_torsion_rad: Mapping[str, float],
     trial: str = "trial",
-    foot_axis: str = "tibia",
+    foot_axis: Mapping[str, str] | None = None,
 ) -> tuple[dict[str, SegmentFrame], dict[str, SegmentFrame], dict[str, str]]:
     """The model's segments (:data:`pipeline.model.segments.SEGMENTS_3D`; the tibia is the
     knee's, Vicon's ``RTI*`` bone), the ankles' tibia frames (``r_tibia``, ``l_tibia``: the
@@ -202,8 +201,8 @@ def segment_frames(
     missing (name → reason; the segments they define are NaN, and the foot with its tibia).
 
     ``foot_offsets_rad[side]`` is (plantarflexion, rotation) offset; ``tibial_torsion_rad[side]``
-    the torsion; ``foot_axis`` the foot's flexion axis (:data:`FOOT_FLEXION_AXES`). Raises
-    TrialError without the pelvis markers.
+    the torsion; ``foot_axis[side]`` the foot's flexion axis (:data:`FOOT_FLEXION_AXES`, the
+    tibia's when not given). Raises TrialError without the pelvis markers.
     """
     missing: dict[str, str] = {}
     frames = {"pelvis": pelvis_segment(markers, centres, trial)}
@@ -216,7 +215,8 @@ def segment_frames(
         ankle_tibiae[f"{side}_tibia"] = tibia
         toe = _marker(markers, side.upper() + FRAME_MARKERS["foot"], n, missing)
         ajc, kjc = centres.point(f"{side}_ajc"), centres.point(f"{side}_kjc")
-        foot = uncorrected_foot(toe, ajc, foot_flexion_axis(foot_axis, tibia.axes, toe, ajc, kjc))
+        kind = "tibia" if foot_axis is None else foot_axis[side]
+        foot = uncorrected_foot(toe, ajc, foot_flexion_axis(kind, tibia.axes, toe, ajc, kjc))
         frames[f"{side}_foot"] = corrected_foot(foot, side, *foot_offsets_rad[side])
     frames = {name: _defined(frame) for name, frame in frames.items()}
     return frames, {name: _defined(frame) for name, frame in ankle_tibiae.items()}, missing
