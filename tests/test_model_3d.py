@@ -168,9 +168,10 @@ def test_segment_frames_match_vicon_bones(name: str) -> None:
 @pytest.mark.xfail(
     strict=True,
     reason="measured 12-25 mm from RFOO/LFOO on PiG_Motion-FlatFoot-Full (up to 45 mm on the other "
-    "btkdata files): our origin is the TOE marker (pyCGM, the Reference Guide); Vicon's foot bone "
-    "keeps the AJC at L·(0.0917, ±0.0917, 1) in its foot frame in every file, a construction not "
-    "found",
+    "btkdata files): our origin is the TOE marker (pyCGM, the Reference Guide). Nexus's foot bone "
+    "has AJC - FOO along (0.0917, ±0.0917, 1) in its foot frame in every file, of length "
+    "0.90-1.02 × |AJC - TOE| (not a constant fraction: a construction not found); Workstation's "
+    "(sample 09) is the TOE marker moved 12.5 mm (its marker radius) along its bone's -x",
 )
 def test_foot_origin_is_vicons() -> None:
     """Vicon reference (LFOO/RFOO): the foot's origin within 1 mm."""
