@@ -168,9 +168,10 @@ def test_segment_frames_match_vicon_bones(name: str) -> None:
 @pytest.mark.xfail(
     strict=True,
     reason="measured 12-25 mm from RFOO/LFOO on PiG_Motion-FlatFoot-Full (up to 45 mm on the other "
-    "btkdata files): our origin is the TOE marker (pyCGM, the Reference Guide); Vicon's foot bone "
-    "keeps the AJC at L·(0.0917, ±0.0917, 1) in its foot frame in every file, a construction not "
-    "found",
+    "btkdata files): our origin is the TOE marker (pyCGM, the Reference Guide). Nexus's foot bone "
+    "has AJC - FOO along (0.0917, ±0.0917, 1) in its foot frame in every file, of length "
+    "0.90-1.02 × |AJC - TOE| (not a constant fraction: a construction not found); Workstation's "
+    "(sample 09) is the TOE marker moved 12.5 mm (its marker radius) along its bone's -x",
 )
 def test_foot_origin_is_vicons() -> None:
     """Vicon reference (LFOO/RFOO): the foot's origin within 1 mm."""
@@ -321,17 +322,54 @@ def test_tibial_torsion_gives_vicons_tibia_and_knee_angles_on_sample09() -> None
     assert max(knee.values()) <= ANGLE_TARGET_DEG, knee
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="measured RAnkleAngles y 1.73°, LAnkleAngles y 1.93° RMS on sample 09 (x, z and foot "
-    "progression ≤ 0.15°), and its foot bones 5-15° from ours: Workstation 4.4's foot differs "
-    "about its long axis; not found",
-)
 def test_ankle_angles_match_vicon_on_sample09() -> None:
-    """Vicon reference (sample 09): each ankle and foot progression component within 0.5° RMS."""
-    figures = angle_errors_deg(*sample09())
+    """Vicon reference (sample 09, Workstation 4.4, tibial torsion −26° / −19°): each ankle and
+    foot progression component within 0.5° RMS. The ankle's Cardan is the foot corrected by the
+    static offsets in the ankle's (torsioned, malleolar) tibia; with a torsion the uncorrected
+    foot takes its flexion axis from the knee–ankle–toe plane (with the tibia's, as without
+    torsion, the ankle's y component was 1.73° R / 1.93° L RMS off)."""
+    trial, model, vicon = sample09()
+    assert model.foot_flexion_axis == {"r": "knee_plane", "l": "knee_plane"}
+    figures = angle_errors_deg(trial, model, vicon)
     foot = {k: v for k, v in figures.items() if "Ankle" in k or "Foot" in k}
     assert max(foot.values()) <= ANGLE_TARGET_DEG, foot
+
+
+def test_the_corrected_foot_is_vicons_toe_bone_on_sample09() -> None:
+    """Vicon reference (sample 09's RTO*/LTO* bones): the foot frame, corrected by the static
+    offsets of 42798.mp, within 0.5° of Vicon's ``*TO*`` bone at every frame, each axis."""
+    _, model, vicon = sample09()
+    for side in "rl":
+        bone = vicon_frame(vicon, f"{side.upper()}TO")
+        errors = axis_errors_deg(model.segments[f"{side}_foot"], bone)
+        assert np.nanmax(errors) <= ANGLE_TARGET_DEG, (side, np.nanmax(errors, axis=0))
+
+
+def test_without_torsion_the_foot_takes_the_tibias_flexion_axis_on_sample03() -> None:
+    """Vicon reference (c3d.org sample 03, Plug-in Gait of 2000, no tibial torsion; its RTO/LTO
+    bones): Vicon's corrected foot is the uncorrected foot on the tibia's flexion axis turned by
+    two constant offsets: built from Vicon's own AJC (``*TIO``) and tibia bone, our foot differs
+    from the bone by a rotation whose spread over the trial is within 0.5°, and on the
+    knee–ankle–toe plane it is not: with sample 09 (the same Vicon C3D groups, with torsion) the
+    rule follows the torsion, not the program."""
+    from scipy.spatial.transform import Rotation
+
+    from pipeline.stages.segments_3d import foot_flexion_axis, uncorrected_foot
+
+    path = shared_path("c3d_org_samples", "sample_03", "gait-pig.c3d")
+    trial = pig_trial(path, 0.025)
+    vicon = {label.split(":")[-1]: xyz for label, xyz in vicon_points(path).items()}
+    for side in "rl":
+        s = side.upper()
+        toe, ajc, kjc = trial.markers[s + "TOE"], vicon[s + "TIO"], vicon[s + "FEO"]
+        tibia, bone = vicon_frame(vicon, s + "TI").axes, vicon_frame(vicon, s + "TO").axes
+        spread = {}
+        for kind in ("tibia", "knee_plane"):
+            foot = uncorrected_foot(toe, ajc, foot_flexion_axis(kind, tibia, toe, ajc, kjc))
+            relative = np.einsum("tji,tjk->tik", foot.axes, bone)
+            relative = relative[np.isfinite(relative).all(axis=(1, 2))]
+            spread[kind] = np.degrees(Rotation.from_matrix(relative).as_rotvec()).std(axis=0).max()
+        assert spread["tibia"] <= ANGLE_TARGET_DEG < spread["knee_plane"], (side, spread)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -451,6 +489,29 @@ def test_the_opensim_trial_gets_the_3d_model_from_virtual_markers() -> None:
             reference = sign * np.interp(ours["time_s"], ik["time"], ik[coordinate])
             r = np.corrcoef(reference, ours[column])[0, 1]
             assert r >= 0.95, (coordinate, r)
+
+
+def test_every_plug_in_gait_angle_is_read_in_the_unit_of_its_program() -> None:
+    """Convention (Vicon's files): Nexus writes all of Plug-in Gait's angle parameters in
+    radians, the foot offsets (which the Nexus angle tests above reproduce Vicon's outputs with)
+    as the thigh and shank rotations and the tibial torsion (its .vsk gives them one
+    ``QUANTITY="angle"``; the shared Nexus files store 0 for the last three, so a value is set
+    here); Workstation in degrees (sample 09's .mp: torsion −26, the value that gives Vicon's
+    tibia bones in the torsion test above)."""
+    from pipeline.io.c3d import read_c3d
+    from pipeline.io.vsk import subject_values_from_vicon
+
+    path = shared_path("btkdata", "PiG", "PiG_Motion-FlatFoot-Full.c3d")
+    processing = dict(read_c3d(path).parameters["PROCESSING"])
+    processing.update(RTibialTorsion=[0.35], LThighRotation=[-0.1], RShankRotation=[0.2])
+    nexus = subject_values_from_vicon(processing, angles_in_radians=True)
+    assert nexus["r_static_plantar_flexion_rad"] == pytest.approx(0.16275, abs=1e-5)
+    assert nexus["r_tibial_torsion_rad"] == pytest.approx(0.35)
+    assert nexus["l_thigh_rotation_rad"] == pytest.approx(-0.1)
+    assert nexus["r_shank_rotation_rad"] == pytest.approx(0.2)
+    workstation, _, _ = sample09()
+    torsion = workstation.subject["r_tibial_torsion_rad"]
+    assert torsion.source == "mp:42798.mp" and torsion.value == pytest.approx(np.radians(-26.0))
 
 
 def test_foot_offsets_read_in_the_unit_each_vicon_program_writes() -> None:

@@ -140,6 +140,30 @@ def test_without_the_3d_model_the_kinetics_are_skipped_with_the_reason() -> None
     assert "dynamics_3d" not in result.tables and "dynamics" in result.tables
 
 
+def test_summary_csv_lists_the_3d_kinetics_skip_in_the_users_terms() -> None:
+    """Convention (DESIGN §4, summary.csv ``skipped``): where the 3-D model ran and its kinetics
+    did not, the column names them with the reason; not again when the planar dynamics were
+    skipped for the same reason, nor when the 3-D model itself was skipped (listed already)."""
+    from test_joints import pig_trial
+
+    from pipeline.model.results import StageResults
+    from pipeline.report.write import key_results
+
+    trial = pig_trial(shared_path("btkdata", "PiG", "PiG_Motion-FlatFoot-Full.c3d"), 0.016)
+    why = "no force-plate contact: the 3-D kinetics need measured ground reactions"
+    kinetics = {"status": "skipped", "reason": why}
+
+    def skipped(model_3d: dict, dynamics: dict) -> str:
+        stages = {"model_3d": model_3d, "dynamics": {**dynamics, "kinetics_3d": kinetics}}
+        return key_results(StageResults(trial=trial, stages=stages))["skipped"]
+
+    ok = {"status": "ok"}
+    assert skipped(ok, ok) == f"3-D kinetics: {why}"
+    assert skipped(ok, {"status": "skipped", "reason": why}) == f"dynamics: {why}"
+    not_run = {"status": "skipped", "reason": "no RKNE marker"}
+    assert skipped(not_run, ok) == "model_3d: no RKNE marker"
+
+
 @pytest.mark.shared
 @pytest.mark.xfail(
     strict=True,
@@ -203,7 +227,8 @@ def test_opensim_walk_sagittal_moments_of_our_frames_follow_opensim(tmp_path) ->
 
 def test_3d_figure_draws_moment_rows_over_the_corridors_the_file_has(monkeypatch) -> None:
     """Convention (METHODS §18, Schwartz 2008's rows): the report's 3-D figure gets a row per
-    joint moment when the cycles have them, in the three planes; the sagittal moments, the
+    joint moment when the cycles have them, in the three planes, and a row of the hip, knee and
+    ankle powers; the sagittal moments, the
     frontal and transverse angles and the foot progression are drawn over a corridor, the
     frontal and transverse moments (absent from the normative file) without; without the 3-D
     kinetics the figure has the angle rows only."""
@@ -248,6 +273,13 @@ def test_3d_figure_draws_moment_rows_over_the_corridors_the_file_has(monkeypatch
     monkeypatch.setattr(plots, "_cached", recording)
     plots.cycle_3d_figure(angles_only, {"r": 60.0, "l": 60.0}, "Free")
     assert drawn == [("pelvis", "hip", "knee", "ankle")]
+    plots.cycle_3d_figure(normalised, {"r": 60.0, "l": 60.0}, "Free")
+    assert drawn[-1][-1] == "power"  # the powers' row under the moments'
+    power = rows.index("power")
+    assert [figure.panels[power, c] for c in range(3)] == [
+        f"{joint}_power_3d_W_kg" for joint in ("hip", "knee", "ankle")
+    ]
+    assert figure.back_axes[power, 0].get_title() == "hip power (3-D)"
 
 
 def test_recording_draws_the_3d_moments_as_vectors_at_the_joints(tmp_path) -> None:
