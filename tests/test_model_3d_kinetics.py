@@ -250,7 +250,10 @@ def test_3d_figure_draws_moment_rows_over_the_corridors_the_file_has(monkeypatch
     }
     for joint in ("hip", "knee", "ankle"):
         assert f"{joint}_moment_x_Nm_kg" in with_band
-        assert f"{joint}_moment_y_Nm_kg" not in with_band
+        assert f"{joint}_moment_z_Nm_kg" not in with_band  # Schwartz 2008 has no transverse moment
+    # the frontal moments Schwartz 2008 has (hip and knee ab/adduction), not the ankle's
+    assert {"hip_moment_y_Nm_kg", "knee_moment_y_Nm_kg"} <= with_band
+    assert "ankle_moment_y_Nm_kg" not in with_band
     for variable in (
         "pelvis_angle_y_deg",
         "hip_angle_y_deg",

@@ -66,6 +66,9 @@ def test_speed_class_is_the_nearest_class_mean():
         ("knee_flexion_deg", "Joint Rotations", "Knee Flex/Extension", "Free"),
         ("ankle_moment_Nm_kg", "Joint Moments", "Ankle Dorsi/Plantarflexion", "Slow"),
         ("hip_power_W_kg", "Joint Power", "Hip", "Very Fast"),
+        ("hip_moment_y_Nm_kg", "Joint Moments", "Hip Ab/Adduction", "Free"),
+        ("knee_moment_y_Nm_kg", "Joint Moments", "Knee Ab/Adduction", "Fast"),
+        ("knee_power_3d_W_kg", "Joint Power", "Knee", "Slow"),
     ],
 )
 def test_corridor_equals_the_shared_file(variable, quantity, name, speed):
@@ -203,3 +206,27 @@ def test_pinzone_corridor_needs_no_speed_class_and_schwartz_does():
     by the centre, so they exist without a speed class (a trial without a leg length)."""
     assert normative.corridor("knee_flexion_deg", None) is None
     assert normative.corridor("knee_flexion_deg", None, "pinzone2014 centre two") is not None
+
+
+@pytest.mark.shared
+@pytest.mark.parametrize(("joint", "label"), [("hip", "HipMoment"), ("knee", "KneeMoment")])
+def test_frontal_moment_corridors_carry_plug_in_gaits_sign(joint, label):
+    """Vicon reference (Plug-in Gait's own outputs in PiG_Motion-FlatFoot-Full): the frontal
+    moment over the stance on the plate has the sign of the corridor the 3-D model's Y is drawn
+    over (Schwartz 2008, free speed, mean over 10-50 % of the cycle: the internal abductor
+    moment of single support), so the corridor's sign is Plug-in Gait's Y (the 3-D model's,
+    tests/test_model_3d_kinetics.py)."""
+    from pipeline.io.c3d import read_c3d
+    from pipeline.stages.ingest import load_trial
+
+    path = shared_path("btkdata", "PiG", "PiG_Motion-FlatFoot-Full.c3d")
+    band = normative.corridor(f"{joint}_moment_y_Nm_kg", "Free")
+    single_support = (band.percent >= 10) & (band.percent <= 50)
+    assert band.mean[single_support].mean() > 0  # the internal abductor moment of stance
+    c3d, trial = read_c3d(path), load_trial(path)
+    for side in ("R", "L"):
+        foot = trial.feet.get(side.lower())
+        if foot is None or foot.contact.sum() < 20:
+            continue
+        vicon = c3d.points[:, c3d.labels.index(f"{side}{label}"), 1].astype(float) / 1e3
+        assert np.nanmean(vicon[foot.contact]) > 0, f"{side}{label} Y in stance"

@@ -443,7 +443,7 @@ def test_every_packaged_curve_equals_the_shared_file():
         variables = {r["variable"] for r in ours}
         if group == "speed":
             assert {v.reference for v in NINE_VARIABLES} <= variables
-            assert len(ours) == 19 * 5 * 51
+            assert len(ours) == 21 * 5 * 51  # 19 rotations, moments and powers; 2 frontal moments
         else:
             assert len(ours) == len(theirs)
 

@@ -104,10 +104,19 @@ CORRIDOR_VARIABLES: dict[str, tuple[str, str, float]] = {
     "knee_angle_y_deg": ("Joint Rotations", "Knee Ad/Abduction", 1.0),
     "knee_angle_z_deg": ("Joint Rotations", "Knee Int/External Rotation", 1.0),
     "foot_progression_deg": ("Joint Rotations", "Foot Int/External Progression", 1.0),
-    # its sagittal moments (X); the file has no frontal or transverse moments
+    # its moments: the sagittal (X) and the hip and knee frontal (Y; abductor +, the internal
+    # moment that balances the external adduction moment of stance, as Plug-in Gait signs it);
+    # the file has no transverse moments
     "hip_moment_x_Nm_kg": ("Joint Moments", "Hip Ext/Flexion", 1.0),
     "knee_moment_x_Nm_kg": ("Joint Moments", "Knee Ext/Flexion", 1.0),
     "ankle_moment_x_Nm_kg": ("Joint Moments", "Ankle Dorsi/Plantarflexion", 1.0),
+    "hip_moment_y_Nm_kg": ("Joint Moments", "Hip Ab/Adduction", 1.0),
+    "knee_moment_y_Nm_kg": ("Joint Moments", "Knee Ab/Adduction", 1.0),
+    # its total joint powers (Plug-in Gait stores the total in *Power Z; Schwartz's powers are
+    # those totals)
+    "hip_power_3d_W_kg": ("Joint Power", "Hip", 1.0),
+    "knee_power_3d_W_kg": ("Joint Power", "Knee", 1.0),
+    "ankle_power_3d_W_kg": ("Joint Power", "Ankle", 1.0),
 }
 
 
