@@ -128,7 +128,9 @@ class ProcessedTrial:
         if self._outputs is None:
             return {}
         return {
-            name.removesuffix(".csv"): pd.DataFrame(columns)
+            name.removesuffix(".csv"): pd.DataFrame(
+                {key: _labels_column(pd, values) for key, values in columns.items()}
+            )
             for name, columns in self._outputs.tables().items()
         }
 
@@ -424,6 +426,18 @@ def process_session(
         )
     trials = [_process_job(job, settings) for job in jobs]
     return ProcessedSession(folder, trials, settings["report"]["normative"])
+
+
+def _labels_column(pd: Any, values: Any) -> Any:
+    """A column as pandas would infer it, a text column (the side and variable of the cycle
+    tables: a few labels over millions of rows) made from its distinct labels by one take
+    instead of string by string."""
+    if getattr(getattr(values, "dtype", None), "kind", "") != "O" or not len(values):
+        return values
+    codes, labels = pd.factorize(values)
+    if codes.min() < 0 or not all(isinstance(label, str) for label in labels):
+        return values  # a missing or non-text cell: pandas's own inference
+    return pd.array(labels, dtype=str).take(codes)
 
 
 def _process_job(job: TrialJob, config: dict[str, Any]) -> ProcessedTrial:

@@ -78,6 +78,8 @@ class C3DFile:
         """The labels and points (T, N, 3) of the markers: every point but :attr:`model_outputs`."""
         outputs = self.model_outputs
         kept = [i for i, label in enumerate(self.labels) if label not in outputs]
+        if len(kept) == len(self.labels):  # markers only: the points as read, not a copy
+            return list(self.labels), self.points
         return [self.labels[i] for i in kept], self.points[:, kept]
 
 

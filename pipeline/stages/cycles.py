@@ -120,23 +120,22 @@ def normalised_cycles(
 
 def long_table(normalised: Mapping[str, Mapping[str, np.ndarray]]) -> dict[str, np.ndarray]:
     """``cycles.csv`` columns (DESIGN §4): ``side, cycle, percent, variable, value``, one row per
-    normalised sample, ordered by side, variable, cycle and percent."""
-    side, cycle, percent, variable, value = [], [], [], [], []
-    for s, by_variable in normalised.items():
-        for name, table in by_variable.items():
-            n = table.shape[0]
-            side.append(np.full(n * PERCENT.size, s, dtype=object))
-            variable.append(np.full(n * PERCENT.size, name, dtype=object))
-            cycle.append(np.repeat(np.arange(n), PERCENT.size))
-            percent.append(np.tile(PERCENT, n))
-            value.append(table.ravel())
-    if not side:
+    normalised sample, ordered by side, variable, cycle and percent.
+
+    Each (side, variable) block's labels are one index into the block's label pair, the label
+    columns taken from it in one pass (a 10-min walk has millions of rows)."""
+    blocks = [(s, name, table) for s, by in normalised.items() for name, table in by.items()]
+    if not blocks:
         empty = np.array([], dtype=object)
         return {"side": empty, "cycle": empty, "percent": empty, "variable": empty, "value": empty}
+    n_cycles = np.array([table.shape[0] for _, _, table in blocks])
+    block = np.repeat(np.arange(len(blocks)), n_cycles * PERCENT.size)
+    sides = np.array([s for s, _, _ in blocks], dtype=object)
+    names = np.array([name for _, name, _ in blocks], dtype=object)
     return {
-        "side": np.concatenate(side),
-        "cycle": np.concatenate(cycle),
-        "percent": np.concatenate(percent),
-        "variable": np.concatenate(variable),
-        "value": np.concatenate(value),
+        "side": sides[block],
+        "cycle": np.concatenate([np.repeat(np.arange(n), PERCENT.size) for n in n_cycles]),
+        "percent": np.tile(PERCENT, int(n_cycles.sum())),
+        "variable": names[block],
+        "value": np.concatenate([table.ravel() for _, _, table in blocks]),
     }
