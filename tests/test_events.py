@@ -791,3 +791,22 @@ def test_without_hysteresis_the_contacts_are_the_runs_above_the_threshold():
         fz[a:b] = 100.0
     found = loaded_stretches(fz, rate, threshold_N=20.0, min_contact_s=0.02)
     assert found == [(None, 5), (100, 120), (200, 300), (390, None)]
+
+
+@pytest.mark.parametrize(
+    "mask, runs",
+    [
+        ([], []),
+        ([0], []),
+        ([1], [(0, 0)]),
+        ([1, 1, 1], [(0, 2)]),
+        ([0, 1, 1, 0, 1], [(1, 2), (4, 4)]),
+        ([1, 0, 0, 1, 1, 0], [(0, 0), (3, 4)]),
+    ],
+)
+def test_true_runs_of_hand_made_masks(mask, runs):
+    """Analytic: the runs of True of a hand-written mask, first and last index inclusive, a
+    run touching either end closed there."""
+    from pipeline.model.contacts import true_runs
+
+    assert true_runs(np.array(mask, dtype=bool)) == runs

@@ -51,6 +51,27 @@ def test_walk_trc_values_equal_the_file_text():
     np.testing.assert_array_equal(trc.points[150, 40], top_head_last)
 
 
+@pytest.mark.parametrize("name", ["subject01_walk1.trc", "subject01_static.trc"])
+def test_trc_every_value_is_pythons_float_of_its_cell(name, tmp_path):
+    """File text (reference: Python's float of every cell, split by hand): the one-pass reader
+    of plain rows gives the same double, bit for bit, for every number of the file; a copy with
+    one marker blanked in frame 1 (read cell by cell) gives the same numbers and NaN there."""
+    path = shared_path(*OPENSIM, name)
+    lines = path.read_text().splitlines()
+    rows = [line.split("\t") for line in lines[6:] if line.strip()]
+    trc = read_trc(path)
+    n = 2 + 3 * len(trc.labels)
+    expected = np.array([[float(v) for v in row[:n]] for row in rows])
+    assert trc.points.reshape(len(rows), -1).tobytes() == expected[:, 2:].tobytes()
+    assert trc.time_column_s.tobytes() == expected[:, 1].tobytes()
+    cells = lines[6].split("\t")
+    cells[2:5] = ["", "", ""]
+    (tmp_path / name).write_text("\n".join([*lines[:6], "\t".join(cells), *lines[7:]]) + "\n")
+    gap = read_trc(tmp_path / name)
+    expected[0, 2:5] = np.nan
+    np.testing.assert_array_equal(gap.points.reshape(len(rows), -1), expected[:, 2:])
+
+
 def test_static_trc_has_the_epicondyle_and_malleolus_markers():
     trc = read_trc(shared_path(*OPENSIM, "subject01_static.trc"))
     assert trc.points.shape == (300, 49, 3)

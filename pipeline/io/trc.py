@@ -67,7 +67,7 @@ class TRCFile:
 def _fields(line: str) -> list[str]:
     """Tab-separated fields of one line; lines without tabs are split on white space."""
     line = line.rstrip("\r\n")
-    return [f.strip() for f in line.split("\t")] if "\t" in line else line.split()
+    return list(map(str.strip, line.split("\t"))) if "\t" in line else line.split()
 
 
 def _number(text: str, what: str, trial: str) -> float:
@@ -75,6 +75,48 @@ def _number(text: str, what: str, trial: str) -> float:
         return float(text)
     except ValueError:
         raise TrialError(trial, f"bad TRC header: {what} is {text!r}, not a number") from None
+
+
+def _plain_numbers(lines: list[str], n_columns: int, n_frames: int) -> np.ndarray | None:
+    """The data rows as floats in one pass of numpy's text reader when they are plain: each
+    ``n_columns`` tab-separated numbers (trailing tabs and blank lines allowed), ``n_frames`` of
+    them. None otherwise (a missing marker's blank cells, another separator, a ragged row):
+    :func:`_numbers_cell_by_cell` reads those and names what is wrong."""
+    rows = [line.rstrip() for line in lines if line.strip()]
+    if len(rows) != n_frames or not rows or any(r.count("\t") != n_columns - 1 for r in rows):
+        return None
+    try:
+        return np.loadtxt(rows, delimiter="\t", comments=None, dtype=float, ndmin=2)
+    except ValueError:
+        return None
+
+
+def _numbers_cell_by_cell(lines: list[str], n_columns: int, n_frames: int, name: str) -> np.ndarray:
+    """The data rows as floats, a blank cell (a missing marker) NaN; a ragged, missing or
+    non-numeric row is a one-line TrialError naming it."""
+    rows: list[list[str]] = []
+    for number, line in enumerate(lines, start=6):
+        if not line.strip():
+            continue
+        cells = _fields(line)
+        if len(cells) > n_columns and not any(cells[n_columns:]):
+            cells = cells[:n_columns]  # trailing tabs
+        if len(cells) != n_columns:
+            raise TrialError(
+                name, f"ragged row at line {number}: {len(cells)} values, expected {n_columns}"
+            )
+        rows.append(cells)
+    if len(rows) != n_frames:
+        cause = "truncated file" if len(rows) < n_frames else "extra rows"
+        raise TrialError(name, f"{cause}: header says {n_frames} frames, found {len(rows)} rows")
+
+    table = np.array(rows, dtype=object)
+    table[table == ""] = "nan"
+    try:
+        numbers = table.astype(float) if rows else np.zeros((0, n_columns))
+    except ValueError as err:
+        raise TrialError(name, f"non-numeric value in the data rows ({err})") from err
+    return numbers
 
 
 def read_trc(path: str | Path) -> TRCFile:
@@ -108,28 +150,9 @@ def read_trc(path: str | Path) -> TRCFile:
         )
 
     n_columns = 2 + 3 * n_markers
-    rows: list[list[str]] = []
-    for number, line in enumerate(lines[5:], start=6):
-        if not line.strip():
-            continue
-        cells = _fields(line)
-        if len(cells) > n_columns and not any(cells[n_columns:]):
-            cells = cells[:n_columns]  # trailing tabs
-        if len(cells) != n_columns:
-            raise TrialError(
-                name, f"ragged row at line {number}: {len(cells)} values, expected {n_columns}"
-            )
-        rows.append(cells)
-    if len(rows) != n_frames:
-        cause = "truncated file" if len(rows) < n_frames else "extra rows"
-        raise TrialError(name, f"{cause}: header says {n_frames} frames, found {len(rows)} rows")
-
-    table = np.array(rows, dtype=object)
-    table[table == ""] = "nan"
-    try:
-        numbers = table.astype(float) if rows else np.zeros((0, n_columns))
-    except ValueError as err:
-        raise TrialError(name, f"non-numeric value in the data rows ({err})") from err
+    numbers = _plain_numbers(lines[5:], n_columns, n_frames)
+    if numbers is None:
+        numbers = _numbers_cell_by_cell(lines[5:], n_columns, n_frames, name)
     frames = numbers[:, 0]
     if np.any(np.isnan(frames)) or np.any(frames != np.round(frames)):
         raise TrialError(name, "the Frame# column must hold whole frame numbers")
@@ -138,7 +161,7 @@ def read_trc(path: str | Path) -> TRCFile:
         rate_hz=rate,
         units=header["Units"],
         labels=labels,
-        points=numbers[:, 2:].reshape(len(rows), n_markers, 3),
+        points=numbers[:, 2:].reshape(len(numbers), n_markers, 3),
         frames=frames.astype(int),
         time_column_s=numbers[:, 1],
         header=header,

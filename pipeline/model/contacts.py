@@ -17,8 +17,10 @@ def true_runs(mask: np.ndarray) -> list[tuple[int, int]]:
     """(first, last) index, both inclusive, of every run of True in a 1-D boolean mask: the
     package's one run-finder (a run is ``mask[first : last + 1]``; plate contacts, marker gaps,
     finite stretches of a signal, double support)."""
-    edges = np.diff(np.concatenate([[0], mask.astype(int), [0]]))
-    return list(zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1, strict=True))
+    padded = np.zeros(len(mask) + 2, dtype=bool)  # False before and after: every run closes
+    padded[1:-1] = mask
+    change = np.flatnonzero(padded[1:] != padded[:-1])  # alternately a run's start and end + 1
+    return list(zip(change[::2], change[1::2] - 1, strict=True))
 
 
 _UNLOADED, _BAND, _LOADED, _UNKNOWN = 0, 1, 2, -1
