@@ -334,3 +334,35 @@ def test_empty_cells_where_a_value_cannot_exist(sim_out):
     assert not (grf["r_cop_x_m"] == 0).any()
     text = (sim_out / "grf.csv").read_text().splitlines()[1:]
     assert any(",," in line for line in text) and not any(",nan" in line for line in text)
+
+
+@pytest.mark.parametrize(
+    "labels",
+    [
+        ["r", "l", "r"],  # plain labels: one %-format per row
+        ["a,b", 'say "x"', "two\nlines"],  # labels the csv module quotes
+        ["nancy", "banana", "r"],  # labels holding "nan", which the row format blanks
+        ["r", None, "l"],  # a missing label
+    ],
+)
+def test_mixed_table_text_is_the_csv_modules(tmp_path, labels):
+    """Reference: Python's csv module writing each cell as its text (floats to 9 significant
+    digits, NaN empty, None empty), built by hand in the test; the table writer's text is the
+    same, whichever way it writes the rows."""
+    import csv
+
+    from pipeline.report.tables import write_csv
+
+    columns = {
+        "side": np.array(labels, dtype=object),
+        "cycle": np.array([0, 1, 12]),
+        "value": np.array([1.0 / 3.0, np.nan, -0.0]),
+    }
+    write_csv(tmp_path / "t.csv", columns)
+    with open(tmp_path / "r.csv", "w", newline="", encoding="utf-8") as f:
+        writer = csv.writer(f, lineterminator="\n")
+        writer.writerow(columns)
+        for side, cycle, value in zip(*columns.values(), strict=True):
+            text = "" if np.isnan(value) else f"{value:.9g}"
+            writer.writerow(["" if side is None else side, str(cycle), text])
+    assert (tmp_path / "t.csv").read_bytes() == (tmp_path / "r.csv").read_bytes()

@@ -31,20 +31,42 @@ def write_csv(path: Path, columns: dict[str, np.ndarray]) -> None:
     """A CSV of equal-length columns; NaN is written as an empty cell (quoting as needed, rows
     ended by a newline).
 
-    A table of floats only (every table but cycles.csv) is written a row at a time with one
-    ``%``-format of its columns: the same text as :func:`_cells` gives cell by cell, in 60 % of
-    the time; no float's text but NaN's contains "nan", so blanking it there is exact.
+    A table of floats, integers and plain labels (every table) is written a row at a time with
+    one ``%``-format of its columns: the same text as :func:`_cells` gives cell by cell, in
+    half the time. No float's text but NaN's contains "nan", nor does an integer's, so blanking
+    it there is exact when no label holds it; a label the CSV would quote, or holding "nan", or
+    a cell of another kind sends the table through the csv module cell by cell.
     """
     values = [np.asarray(column) for column in columns.values()]
     with open(path, "w", newline="", encoding="utf-8") as file:
         writer = csv.writer(file, lineterminator="\n")
         writer.writerow(columns)
-        if values and all(v.dtype.kind == "f" for v in values):
-            row = ",".join(["%.9g"] * len(values))
-            rows = np.column_stack(values).tolist()
-            file.writelines((row % tuple(r)).replace("nan", "") + "\n" for r in rows)
+        formats = [_row_format(v) for v in values]
+        if values and all(formats):
+            row = ",".join(formats)  # type: ignore[arg-type]
+            rows = zip(*(v.tolist() for v in values), strict=True)
+            file.writelines((row % r).replace("nan", "") + "\n" for r in rows)
         else:
             writer.writerows(zip(*(_cells(v) for v in values), strict=True))
+
+
+def _row_format(column: np.ndarray) -> str | None:
+    """The ``%``-format of a column's cells in a row (:func:`write_csv`), None where only the
+    csv module writes them as :func:`_cells` does."""
+    if column.dtype.kind == "f":
+        return "%.9g"
+    if column.dtype.kind in "iu":
+        return "%d"
+    if column.dtype.kind in "OU" and all(
+        isinstance(label, str) and not _QUOTED.intersection(label) and "nan" not in label
+        for label in set(column.tolist())
+    ):
+        return "%s"
+    return None
+
+
+#: Characters that make the csv module quote a cell (its QUOTE_MINIMAL, this dialect).
+_QUOTED = frozenset(',"\r\n')
 
 
 def measured_grf_columns(trial: Trial) -> dict[str, np.ndarray]:
