@@ -801,15 +801,25 @@ def _plate_contacts(
 ) -> tuple[_FilteredPlate, list[PlateContact]]:
     """One plate's contacts with the rules a plate decides alone (:func:`contacts`)."""
     filtered = _filter_plate(plate, vertical, float(point_time_s[0]), settings)
-    on_plate = {side: _on_plate(plate, state, vertical) for side, state in feet.items()}
+    contact_frames = [
+        np.flatnonzero(
+            (point_time_s >= filtered.time_s[a]) & (point_time_s <= filtered.time_s[b - 1])
+        )
+        for a, b in filtered.stretches
+    ]
+    # where each foot stands on the plate, judged on the contacts' frames only (frame by frame)
+    judged = np.unique(np.concatenate([np.zeros(0, dtype=int), *contact_frames]))
+    on_plate = {}
+    for side, state in feet.items():
+        on_plate[side] = np.zeros(len(point_time_s), dtype=bool)
+        on_plate[side][judged] = _on_plate(plate, tuple(a[judged] for a in state), vertical)
     margin = float(settings.foot_margin_m)
     min_stance_s = float(settings.min_stance_s)
     fz = filtered.force_N @ vertical
     last = len(fz)
     found = []
-    for a, b in filtered.stretches:
+    for (a, b), frames in zip(filtered.stretches, contact_frames, strict=True):
         start, end = filtered.time_s[a], filtered.time_s[b - 1]
-        frames = np.flatnonzero((point_time_s >= start) & (point_time_s <= end))
         from_mid = np.abs(point_time_s - 0.5 * (start + end))
         flat = np.flatnonzero(from_mid <= (end - start) / 6.0)  # the middle third
         if not len(flat):
