@@ -810,3 +810,23 @@ def test_true_runs_of_hand_made_masks(mask, runs):
     from pipeline.model.contacts import true_runs
 
     assert true_runs(np.array(mask, dtype=bool)) == runs
+
+
+def test_frames_between_is_the_mask_of_the_times():
+    """Analytic: on increasing frame times, the slice of :func:`frames_between` selects exactly
+    the frames the comparisons ``start ≤ t ≤ stop`` (``t < stop``) select, bounds on a frame,
+    between frames, outside the record and reversed; :func:`first_between` is the first time
+    strictly inside."""
+    from pipeline.model.contacts import first_between, frames_between
+
+    t = np.arange(50) / 10.0
+    for start, stop in [(1.0, 2.0), (1.05, 2.05), (-np.inf, 0.3), (4.5, np.inf), (3.0, 1.0)]:
+        for before_stop in (False, True):
+            mask = (t >= start) & ((t < stop) if before_stop else (t <= stop))
+            index = np.arange(t.size)[frames_between(t, start, stop, before_stop=before_stop)]
+            assert np.array_equal(index, np.flatnonzero(mask))
+    times = [0.5, 1.0, 1.5]
+    assert first_between(times, 0.5, 1.5) == 1.0
+    assert first_between(times, 1.0, 1.5) is None
+    assert first_between(times, -1.0, 0.5) is None
+    assert first_between(times, 1.5, 9.0) is None

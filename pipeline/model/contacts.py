@@ -8,6 +8,8 @@ dynamics (which foot carries a load, double support) and by the measurements on 
 
 from __future__ import annotations
 
+import bisect
+
 import numpy as np
 
 from .trial import SIDES, Trial
@@ -21,6 +23,23 @@ def true_runs(mask: np.ndarray) -> list[tuple[int, int]]:
     padded[1:-1] = mask
     change = np.flatnonzero(padded[1:] != padded[:-1])  # alternately a run's start and end + 1
     return list(zip(change[::2], change[1::2] - 1, strict=True))
+
+
+def frames_between(
+    time_s: np.ndarray, start: float, stop: float, *, before_stop: bool = False
+) -> slice:
+    """The frames of the increasing frame times ``time_s`` with ``start ≤ t ≤ stop`` (``t <
+    stop`` with ``before_stop``), as a slice: two bisections instead of a comparison of every
+    frame (a contact, a stance or a stride of a 10-min walk among its 60 000 frames)."""
+    first = int(np.searchsorted(time_s, start, side="left"))
+    last = int(np.searchsorted(time_s, stop, side="left" if before_stop else "right"))
+    return slice(first, max(first, last))
+
+
+def first_between(times: list[float], start: float, end: float) -> float | None:
+    """The first of the increasing ``times`` with ``start < t < end``, or None (bisection)."""
+    k = bisect.bisect_right(times, start)
+    return times[k] if k < len(times) and times[k] < end else None
 
 
 _UNLOADED, _BAND, _LOADED, _UNKNOWN = 0, 1, 2, -1
@@ -114,10 +133,10 @@ def contact_from_events(time_s: np.ndarray, events: list, side: str) -> np.ndarr
     for event in own:
         if event.kind == ("foot_off" if state else "foot_strike"):
             if state:
-                contact |= (time_s >= start) & (time_s < event.time_s)
+                contact[frames_between(time_s, start, event.time_s, before_stop=True)] = True
             state, start = not state, event.time_s
     if state:
-        contact |= time_s >= start
+        contact[frames_between(time_s, start, np.inf)] = True
     return contact
 
 

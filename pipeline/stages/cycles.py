@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..model.contacts import first_between
 from ..model.trial import SIDES, GaitEvent
 
 #: Sample points of a normalised cycle, % of the cycle.
@@ -59,7 +60,7 @@ def gait_cycles(
         for start, end in itertools.pairwise(strikes):
             if start < t_first or end > t_last:
                 continue
-            off = next((f for f in offs if start < f < end), None)
+            off = first_between(offs, start, end)
             cycles.append(Cycle(side, len(cycles), start, end, off))
         out[side] = cycles
     return out

@@ -82,7 +82,7 @@ import numpy as np
 
 from ..config import ForceplatesSettings
 from ..io.c3d import C3DFile
-from ..model.contacts import loaded_stretches
+from ..model.contacts import frames_between, loaded_stretches
 from ..model.geometry import unit as unit_vector
 from ..model.trial import FootLoad, ForcePlate
 from .signals import lowpass
@@ -801,10 +801,9 @@ def _plate_contacts(
 ) -> tuple[_FilteredPlate, list[PlateContact]]:
     """One plate's contacts with the rules a plate decides alone (:func:`contacts`)."""
     filtered = _filter_plate(plate, vertical, float(point_time_s[0]), settings)
+    frame = np.arange(len(point_time_s))
     contact_frames = [
-        np.flatnonzero(
-            (point_time_s >= filtered.time_s[a]) & (point_time_s <= filtered.time_s[b - 1])
-        )
+        frame[frames_between(point_time_s, filtered.time_s[a], filtered.time_s[b - 1])]
         for a, b in filtered.stretches
     ]
     # where each foot stands on the plate, judged on the contacts' frames only (frame by frame)
@@ -938,7 +937,8 @@ def foot_loads(
                     f"{contact.end_s:.3f} s: {contact.reason} (not used)"
                 )
                 continue
-            inside = (point_time_s >= contact.start_s) & (point_time_s <= contact.end_s)
+            inside = np.zeros(n, dtype=bool)
+            inside[frames_between(point_time_s, contact.start_s, contact.end_s)] = True
             parts.setdefault(contact.side, []).append(
                 (reduced.index, inside, reduced.force_N, reduced.cop_m, reduced.free_moment_Nm)
             )

@@ -88,6 +88,7 @@ from scipy.interpolate import CubicSpline
 
 from ..config import MusclesSettings
 from ..errors import ConfigError, TrialError
+from ..model.contacts import frames_between
 from ..model.trial import LEG_SEGMENTS, SIDES
 from .newton_euler import CLINICAL_SIGN, JOINTS
 
@@ -708,7 +709,7 @@ class MuscleForces:
         if no cycle has any."""
         coverage = []
         for c in cycles:
-            inside = (self.time_s >= c.start_s) & (self.time_s <= c.end_s)
+            inside = frames_between(self.time_s, c.start_s, c.end_s)
             finite = np.isfinite(self.force_N[c.side][inside]).all(axis=1)
             coverage.append(finite.mean() if finite.size else 0.0)
             if coverage[-1] >= known:

@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from ..model.contacts import first_between
 from ..model.trial import SIDES, GaitEvent
 from .cycles import Cycle, gait_cycles
 
@@ -49,10 +50,6 @@ PARAMETERS = {
     "double_support": "%",
     "single_support": "%",
 }
-
-
-def _first_between(times: Sequence[float], start: float, end: float) -> float | None:
-    return next((t for t in times if start < t < end), None)
 
 
 def _forward_at(time_s: np.ndarray, heel_x: np.ndarray, t: float | None) -> float | None:
@@ -89,8 +86,8 @@ def cycle_parameters(
     strikes, offs = event_times[contra, "foot_strike"], event_times[contra, "foot_off"]
     stride = cycle.duration_s
     ic, fo = cycle.start_s, cycle.foot_off_s
-    contra_ic = _first_between(strikes, ic, cycle.end_s)
-    contra_fo = _first_between(offs, ic, cycle.end_s if fo is None else fo)
+    contra_ic = first_between(strikes, ic, cycle.end_s)
+    contra_fo = first_between(offs, ic, cycle.end_s if fo is None else fo)
 
     def percent(start: float | None, end: float | None) -> float | None:
         span = _difference(end, start)

@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigError
+from ..model.contacts import frames_between
 from ..model.markersets import load_markerset
 from ..model.trial import SIDES, GaitEvent, Trial
 from .events import FOOT_OFF, FOOT_STRIKE
@@ -213,7 +214,7 @@ def _stride_ranges(height: np.ndarray, time_s: np.ndarray, events: list[GaitEven
     for side in SIDES:
         strikes = sorted(e.time_s for e in events if e.side == side and e.kind == FOOT_STRIKE)
         for start, stop in itertools.pairwise(strikes):
-            inside = height[(time_s >= start) & (time_s <= stop)]
+            inside = height[frames_between(time_s, start, stop)]
             inside = inside[np.isfinite(inside)]
             if inside.size > 1:
                 ranges.append(float(np.ptp(inside)))
@@ -227,7 +228,7 @@ def _contact_heights(trial: Trial, events: list[GaitEvent], up: np.ndarray) -> l
         foot = centre @ up
         for strike, off in _stances(events, side):
             third = (off - strike) / 3.0
-            middle = foot[(trial.time_s >= strike + third) & (trial.time_s <= off - third)]
+            middle = foot[frames_between(trial.time_s, strike + third, off - third)]
             middle = middle[np.isfinite(middle)]
             if middle.size:
                 mid = 0.5 * (strike + off)
@@ -248,7 +249,7 @@ def _flights(time_s: np.ndarray, events: list[GaitEvent]) -> list[float] | None:
         on = np.zeros(time_s.shape, dtype=bool)
         for a, b in itertools.pairwise(ordered):
             if (a.kind, b.kind) == (FOOT_STRIKE, FOOT_OFF):
-                on |= (time_s >= a.time_s) & (time_s <= b.time_s)
+                on[frames_between(time_s, a.time_s, b.time_s)] = True
         stance[side] = on
     within = (time_s > span[0]) & (time_s < span[1])
     airborne = within & ~np.logical_or.reduce(list(stance.values()))
