@@ -296,3 +296,22 @@ def test_a_trial_that_cannot_be_read_comes_back_failed(tmp_path) -> None:
     assert [(t.trial, t.status) for t in both.trials] == [("walk", "partial"), ("walk02", "failed")]
     assert both.trials[0].stages["calibration"]["reason"] == "no static trial in the session"
     assert both.write(tmp_path / "out", outputs=[]) == [tmp_path / "out" / "s1" / "walk"]
+
+
+@pytest.mark.parametrize(
+    "values",
+    [["r", "l", "r", "r"], ["r", None, "l", "l"], [1, "l", 2.5, "r"], []],
+)
+def test_text_columns_are_what_pandas_infers(values):
+    """Reference: pandas's own inference from the object array (``pd.DataFrame``): the
+    tables' text columns, made from their distinct labels, have the same dtype and values, with
+    a missing or non-text cell left to pandas."""
+    import pandas as pd
+
+    from pipeline.api import _labels_column
+
+    column = np.array(values, dtype=object)
+    ours = pd.DataFrame({"c": _labels_column(pd, column)})
+    theirs = pd.DataFrame({"c": column})
+    assert ours["c"].dtype == theirs["c"].dtype
+    pd.testing.assert_frame_equal(ours, theirs)
