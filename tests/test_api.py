@@ -411,3 +411,22 @@ def test_an_output_folder_that_cannot_be_written_is_a_config_error(tmp_path) -> 
         pipeline.process(WALK).write(blocking, outputs="csv")
     assert "cannot write the output folder" in str(err.value) and str(blocking) in str(err.value)
     assert "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize(
+    "values",
+    [["r", "l", "r", "r"], ["r", None, "l", "l"], [1, "l", 2.5, "r"], []],
+)
+def test_text_columns_are_what_pandas_infers(values):
+    """Reference: pandas's own inference from the object array (``pd.DataFrame``): the
+    tables' text columns, made from their distinct labels, have the same dtype and values, with
+    a missing or non-text cell left to pandas."""
+    import pandas as pd
+
+    from pipeline.api import _labels_column
+
+    column = np.array(values, dtype=object)
+    ours = pd.DataFrame({"c": _labels_column(pd, column)})
+    theirs = pd.DataFrame({"c": column})
+    assert ours["c"].dtype == theirs["c"].dtype
+    pd.testing.assert_frame_equal(ours, theirs)

@@ -82,7 +82,7 @@ import numpy as np
 
 from ..config import ForceplatesSettings
 from ..io.c3d import C3DFile
-from ..model.contacts import loaded_stretches
+from ..model.contacts import frames_between, loaded_stretches
 from ..model.geometry import unit as unit_vector
 from ..model.trial import FootLoad, ForcePlate
 from .signals import lowpass
@@ -801,15 +801,24 @@ def _plate_contacts(
 ) -> tuple[_FilteredPlate, list[PlateContact]]:
     """One plate's contacts with the rules a plate decides alone (:func:`contacts`)."""
     filtered = _filter_plate(plate, vertical, float(point_time_s[0]), settings)
-    on_plate = {side: _on_plate(plate, state, vertical) for side, state in feet.items()}
+    frame = np.arange(len(point_time_s))
+    contact_frames = [
+        frame[frames_between(point_time_s, filtered.time_s[a], filtered.time_s[b - 1])]
+        for a, b in filtered.stretches
+    ]
+    # where each foot stands on the plate, judged on the contacts' frames only (frame by frame)
+    judged = np.unique(np.concatenate([np.zeros(0, dtype=int), *contact_frames]))
+    on_plate = {}
+    for side, state in feet.items():
+        on_plate[side] = np.zeros(len(point_time_s), dtype=bool)
+        on_plate[side][judged] = _on_plate(plate, tuple(a[judged] for a in state), vertical)
     margin = float(settings.foot_margin_m)
     min_stance_s = float(settings.min_stance_s)
     fz = filtered.force_N @ vertical
     last = len(fz)
     found = []
-    for a, b in filtered.stretches:
+    for (a, b), frames in zip(filtered.stretches, contact_frames, strict=True):
         start, end = filtered.time_s[a], filtered.time_s[b - 1]
-        frames = np.flatnonzero((point_time_s >= start) & (point_time_s <= end))
         from_mid = np.abs(point_time_s - 0.5 * (start + end))
         flat = np.flatnonzero(from_mid <= (end - start) / 6.0)  # the middle third
         if not len(flat):
@@ -928,7 +937,8 @@ def foot_loads(
                     f"{contact.end_s:.3f} s: {contact.reason} (not used)"
                 )
                 continue
-            inside = (point_time_s >= contact.start_s) & (point_time_s <= contact.end_s)
+            inside = np.zeros(n, dtype=bool)
+            inside[frames_between(point_time_s, contact.start_s, contact.end_s)] = True
             parts.setdefault(contact.side, []).append(
                 (reduced.index, inside, reduced.force_N, reduced.cop_m, reduced.free_moment_Nm)
             )
