@@ -279,8 +279,6 @@ def stage_tables(repeats: int, simulated: list[tuple[int, Path]]) -> list[str]:
 # Report outputs per trial
 # ---------------------------------------------------------------------------------------------
 
-OUTPUTS = ("csv", "html", "rrd", "video", "opensim")
-
 
 def report_lines(trials: list[tuple[str, Path]], repeats: int) -> list[str]:
     """Time and size of each output writer on computed stage results (issue 7).
@@ -292,7 +290,7 @@ def report_lines(trials: list[tuple[str, Path]], repeats: int) -> list[str]:
     from pipeline.batch.cache import StageCache
     from pipeline.batch.run import run_stages
     from pipeline.batch.sessions import discover
-    from pipeline.config import load_settings
+    from pipeline.config import OUTPUTS, load_settings
     from pipeline.report.write import write_outputs
 
     config = load_settings()
