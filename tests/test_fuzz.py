@@ -8,7 +8,9 @@ of a batch run on the batch's own worker processes, so a reader that crashes or 
 that trial; none may: the header and parameter checks (pipeline/io/c3d_check.py) refuse the
 fields that make ezc3d crash or hang before it parses the file (issue 18 item 5), and the
 isolation stays as the backstop. CI runs 500 mutants through ingestion; ``make fuzz`` runs many
-more through every stage (``GAIT_FUZZ_MUTANTS``, ``GAIT_FUZZ_SEED``, ``GAIT_FUZZ_STAGES=all``).
+more through every stage (``GAIT_FUZZ_MUTANTS``, ``GAIT_FUZZ_SEED``, ``GAIT_FUZZ_STAGES=all``),
+and ``GAIT_FUZZ_OUTPUTS=csv,html,…`` writes those outputs of every mutant too (none by default:
+the writers then see what every stage made of a damaged file).
 
 C3D layout (c3d.org, "The C3D File Format User Guide", Motion Lab Systems 2008): 512-byte
 blocks; header word 1 holds the first parameter block, words 2–5 the number of points, analog
@@ -36,6 +38,7 @@ from pipeline.config import load_config
 N_MUTANTS = int(os.environ.get("GAIT_FUZZ_MUTANTS", "500"))
 SEED = int(os.environ.get("GAIT_FUZZ_SEED", "20261213"))
 ALL_STAGES = os.environ.get("GAIT_FUZZ_STAGES", "ingest") == "all"
+OUTPUTS = [name for name in os.environ.get("GAIT_FUZZ_OUTPUTS", "").split(",") if name]
 TIMEOUT_S = 5.0  # these files ingest in well under 1 s; a loaded machine is slower
 WORKER_MEMORY_BYTES = 4 << 30  # a mutant claiming a huge size fails alone instead of the machine
 
@@ -172,7 +175,7 @@ def test_mutants_are_deterministic(tmp_path) -> None:
 def test_every_mutant_gives_a_result_or_a_clean_one_line_error(tmp_path) -> None:
     jobs = make_mutants(tmp_path / "mutants", N_MUTANTS, SEED)
     out = tmp_path / "out"
-    settings = (out, load_config(), [], False, not ALL_STAGES)
+    settings = (out, load_config(), OUTPUTS, False, not ALL_STAGES)
     start = time.monotonic()
     results: dict[int, TrialResult] = {}
     run_local(
