@@ -4,11 +4,13 @@ The layout follows the data flow (DESIGN §1):
 
 - ``pipeline.io``: readers and writers of the file formats (C3D, TRC, MOT, VSK, OpenSim).
 - ``pipeline.model``: the data the stages pass on: the trial, its axes, joint centres, geometry,
-  anthropometric tables, marker sets, subject values, contact masks, the typed stage results.
+  anthropometric tables and the 3-D model's segment parameters, marker sets, subject values,
+  contact masks, the 3-D segment frames, the normative reference curves, the typed stage results.
 - ``pipeline.stages``: the stages in data-flow order (ingest with plates, events and gaps;
-  calibration and joints; planar; signals; dynamics with Newton–Euler, the GRF estimate and the
-  norms; muscles; the analysis with cycles, spatiotemporal parameters and the task), each a
-  module of functions over the model.
+  calibration and joints; the 3-D model (``model_3d``: segment frames, static foot offsets,
+  Cardan angles); planar; signals; dynamics with the planar and 3-D Newton–Euler, the GRF
+  estimate and the norms; muscles; the analysis with cycles, spatiotemporal parameters and the
+  task; the session's gait profile score), each a module of functions over the model.
 - ``pipeline.report``: the writers of the outputs; they format, they compute nothing.
 - ``pipeline.batch``: what runs trials: one trial through its stages (``run``), a batch over
   worker processes or a Dask cluster, the stage cache, session discovery.

@@ -7,10 +7,12 @@ its POINT:SCALE). A TRC input is made into a C3D: its markers in the TRC's units
 ``*GroundReactionForce`` points. To that go:
 
 - **Model outputs with Plug-in Gait's labels and units** (Vicon's Plug-in Gait Reference Guide,
-  the outputs stored in the shared PiG files): ``LHipAngles`` … in degrees with flexion in X,
-  ``LHipMoment`` … in N·mm/kg with the sagittal moment in X (hip and knee extensor +, ankle
-  plantarflexor +, as Vicon stores them), ``LHipPower`` … in W/kg with the planar power in Z (the
-  component where Plug-in Gait keeps the total), ``LGroundReactionForce`` in N/kg in the file's
+  the outputs stored in the shared PiG files): ``LHipAngles`` … in degrees, ``LHipMoment`` … in
+  N·mm/kg (hip and knee extensor +, ankle plantarflexor + in X, as Vicon stores them),
+  ``LHipPower`` … in W/kg with the total power in Z (the component where Plug-in Gait keeps it):
+  every component from the 3-D model where it (its kinetics, for moments and powers) ran, else
+  the planar model's sagittal angle and moment in X and its power in Z,
+  ``LGroundReactionForce`` in N/kg in the file's
   own laboratory frame (the frame of Vicon's stored ones; force of the ground on the foot).
   Each label is listed in ``POINT:ANGLES``, ``MOMENTS``, ``POWERS`` or ``FORCES``, with the unit
   strings Vicon writes in ``POINT:ANGLE_UNITS`` etc. ("deg", "Nmm", "W", "N": they do not say

@@ -691,7 +691,8 @@ def cycle_3d_figure(
     the three planes (:data:`CYCLE_ROWS_3D`), and with its kinetics the joint moments
     (:data:`CYCLE_MOMENT_ROWS_3D`) and powers (:data:`CYCLE_POWER_ROW_3D`), mean ± SD per side,
     over the normative corridors of the variables the normative data holds (Schwartz 2008: the
-    angles, the sagittal moments), as :func:`cycle_figure`."""
+    angles, the sagittal and the hip and knee frontal moments, the powers), as
+    :func:`cycle_figure`."""
     moments = any("hip_moment_x_Nm_kg" in curves for curves in normalised.values())
     kinetics = CYCLE_MOMENT_ROWS_3D | CYCLE_POWER_ROW_3D
     rows = tuple(r for r in CYCLE_ROWS_3D if moments or r not in kinetics)

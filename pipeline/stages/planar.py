@@ -442,7 +442,7 @@ def continuous_branch(
     chain: ChainModel, measured: np.ndarray, q: np.ndarray, time_s: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """q (T, 9) on the branch continuous in time: no segment turns faster than
-    :data:`MAX_SEGMENT_RATE_RAD_S` between the frames of its angle (DESIGN §3, METHODS §8.2).
+    :data:`MAX_SEGMENT_RATE_RAD_S` between the frames of its angle (DESIGN §1, METHODS §8.2).
 
     Where points are missing the chain's least squares can have more than one minimum (a knee
     bent either way between a hip and an ankle), a weak one (a thigh seen by its hip centre
