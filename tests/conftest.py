@@ -110,3 +110,36 @@ def calibration_of(static, config):
     joints = joints_settings(config)
     gravity = config.get("dynamics", {}).get("gravity_m_s2", defaults.dynamics.gravity_m_s2)
     return calibrate(static, joints, gravity)
+
+
+def opensim_inverse_dynamics(
+    model_path: Path,
+    coordinates: Path,
+    external_loads: Path,
+    time_range_s: tuple[float, float],
+    results_dir: Path,
+    cutoff_hz: float,
+):
+    """OpenSim's own InverseDynamicsTool, the reference of the cross-checks: ``model_path``
+    posed by the IK ``coordinates`` under ``external_loads``, muscles excluded, the coordinates
+    low-passed at ``cutoff_hz``; its generalised forces (``<coordinate>_moment``, N·m) read
+    back as a DataFrame."""
+    from pipeline.io.mot import read_mot
+
+    osim = reference_module("opensim")
+    model = osim.Model(str(model_path))  # kept alive while the tool runs
+    tool = osim.InverseDynamicsTool()
+    tool.setModel(model)
+    tool.setCoordinatesFileName(str(coordinates))
+    tool.setExternalLoadsFileName(str(external_loads))
+    tool.setLowpassCutoffFrequency(cutoff_hz)
+    tool.setStartTime(float(time_range_s[0]))
+    tool.setEndTime(float(time_range_s[1]))
+    tool.setResultsDir(str(results_dir))
+    tool.setOutputGenForceFileName("opensim_inverse_dynamics.sto")
+    excluded = osim.ArrayStr()
+    excluded.append("Muscles")
+    tool.setExcludedForces(excluded)
+    assert tool.run(), "OpenSim's InverseDynamicsTool failed"
+    table, _ = read_mot(results_dir / "opensim_inverse_dynamics.sto")
+    return table

@@ -888,6 +888,7 @@ def test_vertical_grf_from_kinematics_follows_the_plates_on_real_walks(walking_t
             "FlatFoot-Full",
             marks=pytest.mark.xfail(
                 strict=True,
+                raises=AssertionError,
                 reason="measured AP r 0.841 on the right cycle: the limit of the Ren et al. "
                 "(2008) double-support model at 6 Hz (0.936 with the plates' own split)",
             ),

@@ -167,6 +167,7 @@ def test_segment_frames_match_vicon_bones(name: str) -> None:
 
 @pytest.mark.xfail(
     strict=True,
+    raises=AssertionError,
     reason="measured 12-25 mm from RFOO/LFOO on PiG_Motion-FlatFoot-Full (up to 45 mm on the other "
     "btkdata files): our origin is the TOE marker (pyCGM, the Reference Guide). Nexus's foot bone "
     "has AJC - FOO along (0.0917, ±0.0917, 1) in its foot frame in every file, of length "

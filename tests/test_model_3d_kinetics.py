@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import reference_module, shared_path
+from conftest import opensim_inverse_dynamics, reference_module, shared_path
 from test_newton_euler_3d import (
     OPENSIM_FLEXION,
     OPENSIM_HZ,
@@ -19,7 +19,6 @@ from test_newton_euler_3d import (
 
 import pipeline
 from pipeline.io.c3d import read_c3d
-from pipeline.io.mot import read_mot
 from pipeline.stages import signals
 
 #: Each PiG motion file, its static (None: the session has none of the subject) and the marker
@@ -167,6 +166,7 @@ def test_summary_csv_lists_the_3d_kinetics_skip_in_the_users_terms() -> None:
 @pytest.mark.shared
 @pytest.mark.xfail(
     strict=True,
+    raises=AssertionError,
     reason="measured r: right hip 0.849, left hip 0.779, left knee 0.899 (the others >= 0.96): "
     "our joint centres are not the scaled gait2354 model's (Davis HJC 32-38 mm anterior of "
     "OpenSim's hip, left KJC 17 mm off). OpenSim's hip centres alone (kinetics at 6 Hz) give hip r "
@@ -180,7 +180,7 @@ def test_opensim_walk_sagittal_moments_of_our_frames_follow_opensim(tmp_path) ->
     sagittal moments from our own frames (the knee and ankle markers calibrated into the
     clusters on the static; mass 72.6 kg, OpenSim's scale setup). Both low-passed at 6 Hz;
     over every frame both exist."""
-    osim = reference_module("opensim")
+    reference_module("opensim")  # skips (or fails under CI) before the run
     folder = shared_path("opensim_gait2354")
     result = pipeline.process(
         folder / "subject01_walk1.trc",
@@ -190,22 +190,15 @@ def test_opensim_walk_sagittal_moments_of_our_frames_follow_opensim(tmp_path) ->
     assert result.stages["dynamics"]["kinetics_3d"]["status"] == "ok"
     result.write(tmp_path, outputs=["opensim"])
     exported = next(tmp_path.rglob("external_loads.xml"))
-    model = osim.Model(str(folder / "subject01_simbody.osim"))  # kept alive while the tool runs
     time_s = result.tables["dynamics_3d"]["time_s"].to_numpy()
-    tool = osim.InverseDynamicsTool()
-    tool.setModel(model)
-    tool.setCoordinatesFileName(str(folder / "subject01_walk1_ik_gait2354.mot"))
-    tool.setExternalLoadsFileName(str(exported))
-    tool.setLowpassCutoffFrequency(OPENSIM_HZ)
-    tool.setStartTime(float(time_s[0]))
-    tool.setEndTime(float(time_s[-1]))
-    tool.setResultsDir(str(tmp_path))
-    tool.setOutputGenForceFileName("inverse_dynamics.sto")
-    excluded = osim.ArrayStr()
-    excluded.append("Muscles")
-    tool.setExcludedForces(excluded)
-    assert tool.run()
-    reference, _ = read_mot(tmp_path / "inverse_dynamics.sto")
+    reference = opensim_inverse_dynamics(
+        folder / "subject01_simbody.osim",
+        folder / "subject01_walk1_ik_gait2354.mot",
+        exported,
+        (time_s[0], time_s[-1]),
+        tmp_path,
+        OPENSIM_HZ,
+    )
     rate = result.results.trial.point_rate_hz
     table = result.tables["dynamics_3d"]
     failures = []

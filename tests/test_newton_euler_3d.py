@@ -14,7 +14,7 @@ import dataclasses
 
 import numpy as np
 import pytest
-from conftest import reference_module, shared_path
+from conftest import opensim_inverse_dynamics, reference_module, shared_path
 
 from pipeline.config import Settings, load_config
 from pipeline.errors import TrialError
@@ -525,21 +525,14 @@ def test_opensim_walk_sagittal_moments_follow_opensim_inverse_dynamics(tmp_path)
     exported = write_opensim(tmp_path, types.SimpleNamespace(trial=trial, centres=None), tables={})
     assert "external_loads.xml" in exported
     ik_path = folder / "subject01_walk1_ik_gait2354.mot"
-    model = osim.Model(str(folder / "subject01_simbody.osim"))  # kept alive while the tool runs
-    tool = osim.InverseDynamicsTool()
-    tool.setModel(model)
-    tool.setCoordinatesFileName(str(ik_path))
-    tool.setExternalLoadsFileName(str(tmp_path / "external_loads.xml"))
-    tool.setLowpassCutoffFrequency(OPENSIM_HZ)
-    tool.setStartTime(float(trial.time_s[0]))
-    tool.setEndTime(float(trial.time_s[-1]))
-    tool.setResultsDir(str(tmp_path))
-    tool.setOutputGenForceFileName("inverse_dynamics.sto")
-    excluded = osim.ArrayStr()
-    excluded.append("Muscles")
-    tool.setExcludedForces(excluded)
-    assert tool.run()
-    reference, _ = read_mot(tmp_path / "inverse_dynamics.sto")
+    reference = opensim_inverse_dynamics(
+        folder / "subject01_simbody.osim",
+        ik_path,
+        tmp_path / "external_loads.xml",
+        (trial.time_s[0], trial.time_s[-1]),
+        tmp_path,
+        OPENSIM_HZ,
+    )
     ik, _ = read_mot(ik_path)
     np.testing.assert_allclose(ik["time"].to_numpy(), trial.time_s, atol=1e-6)
     frames, centres = opensim_frames(

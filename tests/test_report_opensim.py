@@ -17,7 +17,7 @@ import xml.etree.ElementTree as ET
 
 import numpy as np
 import pytest
-from conftest import reference_module, shared_path
+from conftest import opensim_inverse_dynamics, reference_module, shared_path
 from test_report_rerun import SIM_WALK, stage_cache, trial_results  # noqa: F401
 
 from pipeline.io.mot import read_mot
@@ -256,24 +256,14 @@ def test_hip_moment_follows_opensim_inverse_dynamics(osim_walk_kinetics, tmp_pat
     exported ``external_loads.xml`` (so both use the same loads), muscles excluded and the
     coordinates low-passed at 6 Hz as in OpenSim's example setup. The issue's target: our
     hip_flexion_r_moment against OpenSim's has r ≥ 0.9 (the knee and ankle are held too)."""
-    osim = reference_module("opensim")
-    model = osim.Model(str(shared_path("opensim_gait2354", "gait10dof18musc_subject01.osim")))
-    tool = osim.InverseDynamicsTool()
-    tool.setModel(model)
-    tool.setCoordinatesFileName(
-        str(shared_path("opensim_gait2354", "subject01_walk1_ik_gait10dof18musc.mot"))
+    theirs = opensim_inverse_dynamics(
+        shared_path("opensim_gait2354", "gait10dof18musc_subject01.osim"),
+        shared_path("opensim_gait2354", "subject01_walk1_ik_gait10dof18musc.mot"),
+        osim_walk_kinetics / "opensim" / "external_loads.xml",
+        (0.0, 2.5),
+        tmp_path,
+        6.0,
     )
-    tool.setExternalLoadsFileName(str(osim_walk_kinetics / "opensim" / "external_loads.xml"))
-    tool.setLowpassCutoffFrequency(6.0)
-    excluded = osim.ArrayStr()
-    excluded.append("Muscles")
-    tool.setExcludedForces(excluded)
-    tool.setStartTime(0.0)
-    tool.setEndTime(2.5)
-    tool.setResultsDir(str(tmp_path))
-    tool.setOutputGenForceFileName("opensim_id.sto")
-    assert tool.run()
-    theirs, _ = read_mot(tmp_path / "opensim_id.sto")
     ours, _ = read_mot(osim_walk_kinetics / "opensim" / "inverse_dynamics.sto")
     for column in ("hip_flexion_r_moment", "knee_angle_r_moment", "ankle_angle_r_moment"):
         mine = ours[column].to_numpy()
