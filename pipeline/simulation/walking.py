@@ -647,13 +647,6 @@ def cop_target(program: GaitProgram, t: np.ndarray) -> np.ndarray:
     return x + step * half
 
 
-def _fourier_basis(t: np.ndarray, omega: float, n: int) -> np.ndarray:
-    cols = [np.ones_like(t)]
-    cols += [np.cos(k * omega * t) for k in range(1, n + 1)]
-    cols += [np.sin(k * omega * t) for k in range(1, n + 1)]
-    return np.stack(cols, axis=-1)
-
-
 def solve_program(
     model: PlanarModel,
     speed_m_s: float,

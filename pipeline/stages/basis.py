@@ -308,16 +308,3 @@ def fit_trial(t: np.ndarray, y: np.ndarray, spec: BasisSpec) -> BasisFit:
     """One fit over the whole record (the Fourier period is the record length)."""
     t = np.asarray(t, dtype=float)
     return fit_basis(t, y, spec.terms(float(t[0]), float(t[-1])))
-
-
-def evaluate_cycles(
-    fits: Sequence[BasisFit], cycles: Sequence[tuple[float, float]], t: np.ndarray, deriv: int = 0
-) -> np.ndarray:
-    """The piecewise curve of cycle fits at ``t`` (first cycle containing a sample wins; NaN
-    outside every cycle)."""
-    t = np.asarray(t, dtype=float)
-    out = np.full(t.shape, np.nan)
-    for fit, (start, end) in zip(fits, cycles, strict=True):
-        free = (t >= start) & (t <= end) & np.isnan(out)
-        out[free] = fit.evaluate(t[free], deriv)
-    return out
